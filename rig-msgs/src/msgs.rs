@@ -1,0 +1,218 @@
+//! Per-tick messages of the rig's chained tick protocol.
+//!
+//! Tick order (identical in `rig sim` and the multi-process rig):
+//! plant publishes [`PlantState`] k → disturbance computes [`Disturbance`] k
+//! and controller computes [`MotorCommand`] k from it → ESC side answers
+//! [`EscFeedback`] k → the plant integrates from k to k+1 with exactly the
+//! inputs stamped k.
+//!
+//! All vectors are `[f64; 3]` (x, y, z) rather than nalgebra types so the
+//! layout is plain `#[repr(C)]` and identical in every process. Quaternions
+//! are `[w, x, y, z]`, body-to-world.
+
+use core::mem::size_of;
+
+/// Number of rotors (and ESCs) on the X quadrotor.
+///
+/// Motor numbering (PX4 quad-X positions, expressed in the FLU body frame,
+/// viewed from above):
+///
+/// | motor | position      | spin (seen from above) |
+/// |-------|---------------|------------------------|
+/// | 1     | front-right   | counter-clockwise      |
+/// | 2     | rear-left     | counter-clockwise      |
+/// | 3     | front-left    | clockwise              |
+/// | 4     | rear-right    | clockwise              |
+///
+/// Array index `i` holds motor `i + 1` everywhere in the rig.
+pub const MOTOR_COUNT: usize = 4;
+
+/// The tick period of the rig: 1 ms (1 kHz).
+pub const TICK_PERIOD_NS: u64 = 1_000_000;
+
+/// The tick period in seconds, the `dt` every core integrates with.
+pub const TICK_PERIOD_S: f64 = 0.001;
+
+/// Simulation time of a tick, s. Every process derives time this one way
+/// (tick × period in f64), so all of them agree to the last bit.
+pub fn tick_time_s(tick: u64) -> f64 {
+    tick as f64 * TICK_PERIOD_S
+}
+
+/// Header carried by every message.
+#[repr(C)]
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub struct Stamp {
+    /// Tick index this message belongs to.
+    pub tick: u64,
+    /// Simulation time of that tick, ns since the start of the run.
+    pub sim_time_ns: u64,
+    /// Tick of the input this message was computed from (equal to `tick` for
+    /// same-tick products; the plant's state k+1 is computed from inputs k).
+    pub source_tick: u64,
+}
+
+impl Stamp {
+    /// The stamp of tick `tick` computed from the input of `source_tick`.
+    pub fn new(tick: u64, source_tick: u64) -> Self {
+        Self {
+            tick,
+            sim_time_ns: tick * TICK_PERIOD_NS,
+            source_tick,
+        }
+    }
+}
+
+/// Rigid-body state of the vehicle.
+#[repr(C)]
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub struct VehicleState {
+    /// Centre of gravity, world frame, m.
+    pub position_world_m: [f64; 3],
+    /// CG velocity over ground, world frame, m/s.
+    pub velocity_world_m_s: [f64; 3],
+    /// Attitude quaternion body→world, `[w, x, y, z]`.
+    pub attitude_wxyz: [f64; 4],
+    /// ZYX Euler angles `[roll, pitch, yaw]`, rad (derived from the quaternion).
+    pub euler_rpy_rad: [f64; 3],
+    /// Body angular rate (p, q, r) in the FLU body frame, rad/s.
+    pub body_rate_rad_s: [f64; 3],
+    /// Specific force an accelerometer would measure, body frame, m/s².
+    pub specific_force_body_m_s2: [f64; 3],
+}
+
+/// Ship deck state as the plant last received it (relayed to the controller).
+#[repr(C)]
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub struct DeckObservation {
+    /// True when a deck exists and has been received at least once.
+    pub valid: bool,
+    pub _pad: [u8; 7],
+    /// Tick of the disturbance sample this deck state came from.
+    pub source_tick: u64,
+    /// Deck centre (touchdown point), world frame, m.
+    pub position_world_m: [f64; 3],
+    /// Deck centre velocity, world frame, m/s.
+    pub velocity_world_m_s: [f64; 3],
+    /// Deck roll and pitch, rad.
+    pub roll_pitch_rad: [f64; 2],
+    /// Deck roll and pitch rates, rad/s.
+    pub roll_pitch_rate_rad_s: [f64; 2],
+}
+
+/// Contact flags of the plant.
+#[repr(C)]
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub struct ContactState {
+    /// The vehicle rests on (or is pressed against) the ground or deck.
+    pub in_contact: bool,
+    /// True on the tick the vehicle first touched down after being airborne.
+    pub touchdown: bool,
+    pub _pad: [u8; 6],
+    /// Vertical speed relative to the surface at the last touchdown, m/s
+    /// (negative = descending).
+    pub touchdown_relative_vz_m_s: f64,
+}
+
+/// Published by the plant at the start of tick k: the state at time k·dt.
+#[repr(C)]
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub struct PlantState {
+    pub stamp: Stamp,
+    /// True state.
+    pub truth: VehicleState,
+    /// What the sensors report (equal to `truth` when the sensor model is off).
+    pub measured: VehicleState,
+    /// Rotor speeds the plant integrated with over the last step, rad/s.
+    pub rotor_speed_rad_s: [f64; MOTOR_COUNT],
+    pub contact: ContactState,
+    /// Ship deck as last received from the disturbance side (tick k−1).
+    pub deck: DeckObservation,
+}
+
+/// Environment inputs for the step from tick k to k+1.
+#[repr(C)]
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub struct Disturbance {
+    pub stamp: Stamp,
+    /// Wind velocity at the vehicle, world frame, m/s.
+    pub wind_world_m_s: [f64; 3],
+    /// External force on the CG, world frame, N.
+    pub force_world_n: [f64; 3],
+    /// External torque, body frame, N·m.
+    pub torque_body_n_m: [f64; 3],
+    /// Ship deck at tick k (`valid` false when the scenario has no deck).
+    pub deck: DeckObservation,
+}
+
+/// Controller internals published with every command, for telemetry.
+#[repr(C)]
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub struct ControllerDebug {
+    /// Position reference, world frame, m.
+    pub position_ref_world_m: [f64; 3],
+    /// Attitude reference `[roll, pitch, yaw]`, rad.
+    pub attitude_ref_rpy_rad: [f64; 3],
+    /// Observer estimate of each attitude angle (ESO z1; PID: the measurement), rad.
+    pub eso_z1_rad: [f64; 3],
+    /// Observer estimate of each angle rate (ESO z2; PID: the measured rate), rad/s.
+    pub eso_z2_rad_s: [f64; 3],
+    /// Observer estimate of the total disturbance per axis (ESO z3; PID: 0), rad/s².
+    pub eso_z3_rad_s2: [f64; 3],
+    /// Body torque the attitude loop asked for, N·m.
+    pub torque_cmd_body_n_m: [f64; 3],
+    /// Body torque the mixer could deliver after rotor saturation, N·m.
+    pub torque_achieved_body_n_m: [f64; 3],
+    /// Collective thrust asked for and delivered, N.
+    pub thrust_cmd_n: f64,
+    pub thrust_achieved_n: f64,
+    /// True when any rotor hit a limit this tick.
+    pub saturated: bool,
+    pub _pad: [u8; 7],
+}
+
+/// Controller output for tick k.
+#[repr(C)]
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub struct MotorCommand {
+    pub stamp: Stamp,
+    /// Rotor speed set-point per motor, rad/s (motor numbering: [`MOTOR_COUNT`]).
+    pub rotor_speed_cmd_rad_s: [f64; MOTOR_COUNT],
+    pub debug: ControllerDebug,
+}
+
+/// ESC side's answer for tick k: the rotor speeds the plant integrates with
+/// from k to k+1.
+#[repr(C)]
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub struct EscFeedback {
+    pub stamp: Stamp,
+    /// Rotor speed per motor over the coming step, rad/s.
+    pub rotor_speed_rad_s: [f64; MOTOR_COUNT],
+    /// The quantised command each ESC received, DroneCAN RawCommand units
+    /// (0..=8191 = 0..100 % of the ESC's speed range).
+    pub raw_command: [i16; MOTOR_COUNT],
+}
+
+// The wire contract is fixed-size; a layout change must be deliberate.
+const _: () = assert!(size_of::<Stamp>() == 24);
+const _: () = assert!(size_of::<VehicleState>() == 152);
+const _: () = assert!(size_of::<DeckObservation>() == 96);
+const _: () = assert!(size_of::<ContactState>() == 16);
+const _: () = assert!(size_of::<PlantState>() == 24 + 152 * 2 + 32 + 16 + 96);
+const _: () = assert!(size_of::<Disturbance>() == 24 + 72 + 96);
+const _: () = assert!(size_of::<ControllerDebug>() == 7 * 24 + 16 + 8);
+const _: () = assert!(size_of::<MotorCommand>() == 24 + 32 + 192);
+const _: () = assert!(size_of::<EscFeedback>() == 24 + 32 + 8);
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn stamp_time_follows_tick() {
+        let stamp = Stamp::new(1500, 1499);
+        assert_eq!(stamp.sim_time_ns, 1_500_000_000);
+        assert_eq!(stamp.source_tick, 1499);
+    }
+}

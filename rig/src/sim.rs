@@ -1,0 +1,114 @@
+//! The closed loop in one process (`rig sim`).
+//!
+//! Per tick k, in the order the multi-process rig uses:
+//! 1. the plant publishes its state k;
+//! 2. the disturbance node computes disturbance k from it, and the
+//!    controller computes command k from it (independent of each other);
+//! 3. the ESC side answers command k with the rotor speeds for k → k+1;
+//! 4. the plant integrates to k+1 with exactly the inputs stamped k.
+//!
+//! Each node is the same struct the corresponding process wraps, so the
+//! in-process loop is the reference the multi-process rig must reproduce
+//! bit for bit.
+
+use controller_proc::{ControllerKind, FlightController};
+use disturbance_proc::DisturbanceModel;
+use esc_bridge::{MotorParams, SimEscBank};
+use plant_proc::{PlantNode, StaleInput};
+use rig_msgs::{Disturbance, EscFeedback, InvalidField, MotorCommand, PlantState, TICK_PERIOD_S};
+
+use crate::scenario::Scenario;
+
+/// Everything exchanged during one tick.
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub struct TickRecord {
+    pub plant: PlantState,
+    pub disturbance: Disturbance,
+    pub command: MotorCommand,
+    pub esc: EscFeedback,
+}
+
+/// The four nodes of the rig, chained in one process.
+#[derive(Clone, Debug)]
+pub struct Simulation {
+    plant: PlantNode,
+    disturbance: DisturbanceModel,
+    controller: FlightController,
+    esc: SimEscBank,
+    ticks: u64,
+}
+
+impl Simulation {
+    /// Builds every node from a validated scenario.
+    pub fn new(scenario: &Scenario) -> Result<Self, InvalidField> {
+        let seed = scenario.scenario.seed;
+        let plant = PlantNode::new(
+            &scenario.vehicle,
+            &scenario.initial,
+            &scenario.sensors,
+            seed,
+            scenario.simulation.plant_substeps,
+        )?;
+        let disturbance = DisturbanceModel::new(&scenario.disturbance, seed, TICK_PERIOD_S)?;
+        let initial_state = plant.quadrotor().vehicle_state();
+        let controller = FlightController::new(
+            &scenario.controller,
+            &scenario.reference,
+            &scenario.controller_model(),
+            &initial_state,
+            TICK_PERIOD_S,
+        );
+        let rotor = &scenario.vehicle.rotor;
+        // The motors start at hover speed, matching the plant's initial
+        // specific force; a scenario starting on the ground settles at once.
+        let esc = SimEscBank::new(
+            MotorParams {
+                min_speed_rad_s: rotor.min_speed_rad_s,
+                max_speed_rad_s: rotor.max_speed_rad_s,
+                time_constant_s: rotor.time_constant_s,
+            },
+            scenario.vehicle.hover_speed_rad_s(),
+            TICK_PERIOD_S,
+        );
+        Ok(Self {
+            plant,
+            disturbance,
+            controller,
+            esc,
+            ticks: scenario.ticks(),
+        })
+    }
+
+    pub fn controller_kind(&self) -> ControllerKind {
+        self.controller.kind()
+    }
+
+    /// Total ticks of the scenario.
+    pub fn ticks(&self) -> u64 {
+        self.ticks
+    }
+
+    /// The tick the next [`Self::step`] computes.
+    pub fn tick(&self) -> u64 {
+        self.plant.tick()
+    }
+
+    pub fn disturbance_onset_s(&self) -> Option<f64> {
+        self.disturbance.onset_s()
+    }
+
+    /// One tick of the chain.
+    pub fn step(&mut self) -> Result<TickRecord, StaleInput> {
+        let plant = self.plant.publish();
+        let disturbance = self.disturbance.sample_for(&plant);
+        let command = self.controller.update_from_state(&plant);
+        let esc = self.esc.update(&command);
+        self.plant.advance(&disturbance, &esc)?;
+        Ok(TickRecord {
+            plant,
+            disturbance,
+            command,
+            esc,
+        })
+    }
+}

@@ -1,0 +1,185 @@
+//! The `rig` command line as a user meets it: byte-identical output for the
+//! same scenario and seed, and one clear error line with a deliberate exit
+//! code for every kind of bad input — never a panic.
+
+use std::path::Path;
+use std::process::{Command, Output};
+
+use rig_tests::{rig_binary, scenario_path, scratch_dir};
+
+fn rig(args: &[&str]) -> Output {
+    Command::new(rig_binary())
+        .args(args)
+        .output()
+        .expect("run rig")
+}
+
+/// Asserts a failed run: the exit code, one `error:` line naming `needle`, no panic.
+fn assert_clean_failure(output: &Output, code: i32, needle: &str) {
+    let stderr = String::from_utf8_lossy(&output.stderr);
+    assert_eq!(output.status.code(), Some(code), "stderr: {stderr}");
+    assert!(!stderr.contains("panicked"), "panic: {stderr}");
+    let lines: Vec<&str> = stderr
+        .lines()
+        .filter(|line| !line.trim().is_empty())
+        .collect();
+    assert_eq!(lines.len(), 1, "expected one error line, got: {stderr}");
+    assert!(lines[0].starts_with("error: "), "{stderr}");
+    assert!(lines[0].contains(needle), "`{needle}` not in: {stderr}");
+}
+
+fn sim_to(scenario: &Path, out: &Path, extra: &[&str]) -> Vec<u8> {
+    let mut args = vec![
+        "sim",
+        scenario.to_str().unwrap(),
+        "--out",
+        out.to_str().unwrap(),
+    ];
+    args.extend_from_slice(extra);
+    let output = rig(&args);
+    assert!(
+        output.status.success(),
+        "{}",
+        String::from_utf8_lossy(&output.stderr)
+    );
+    std::fs::read(out.join("telemetry.csv")).expect("telemetry written")
+}
+
+#[test]
+fn same_scenario_and_seed_give_byte_identical_telemetry() {
+    // hover-waves draws random torques and turbulence every tick.
+    let dir = scratch_dir("determinism");
+    let scenario = scenario_path("hover-waves");
+    let first = sim_to(&scenario, &dir.join("a"), &[]);
+    let second = sim_to(&scenario, &dir.join("b"), &[]);
+    assert!(
+        first == second,
+        "telemetry differs between two identical runs"
+    );
+    let other_seed = sim_to(&scenario, &dir.join("c"), &["--seed", "99"]);
+    assert!(first != other_seed, "the seed has no effect");
+    let metrics = std::fs::read_to_string(dir.join("a/metrics.json")).unwrap();
+    assert!(metrics.contains("\"controller\": \"adrc\""), "{metrics}");
+    let _ = std::fs::remove_dir_all(dir);
+}
+
+#[test]
+fn telemetry_has_one_row_per_tick_and_the_documented_header() {
+    let dir = scratch_dir("rows");
+    let bytes = sim_to(&scenario_path("hover-step"), &dir, &["--controller", "pid"]);
+    let mut reader = csv::Reader::from_reader(bytes.as_slice());
+    let header = reader.headers().unwrap().clone();
+    let expected =
+        "tick,t,x,y,z,roll,pitch,yaw,x_ref,y_ref,z_ref,roll_ref,pitch_ref,yaw_ref,w1,w2,w3,w4";
+    for name in expected.split(',') {
+        assert!(
+            header.iter().any(|column| column == name),
+            "missing column {name}"
+        );
+    }
+    let rows = reader.records().count();
+    assert_eq!(rows, 8000, "hover-step lasts 8 s at 1 kHz");
+    let _ = std::fs::remove_dir_all(dir);
+}
+
+#[test]
+fn missing_scenario_file() {
+    let output = rig(&["sim", "/nonexistent/none.toml"]);
+    assert_clean_failure(&output, 2, "/nonexistent/none.toml");
+}
+
+#[test]
+fn toml_syntax_error_names_line_and_column() {
+    let dir = scratch_dir("syntax");
+    let path = dir.join("bad.toml");
+    std::fs::write(&path, "[scenario]\nname = \"x\"\nduration_s = = 3\n").unwrap();
+    let output = rig(&["sim", path.to_str().unwrap()]);
+    assert_clean_failure(&output, 2, "bad.toml:3:");
+    let _ = std::fs::remove_dir_all(dir);
+}
+
+#[test]
+fn unknown_field_is_named() {
+    let dir = scratch_dir("unknown");
+    let path = dir.join("typo.toml");
+    let text = std::fs::read_to_string(scenario_path("hover-pulse")).unwrap();
+    std::fs::write(
+        &path,
+        text.replace("[metrics]", "[metrics]\nstart_seconds = 1.0"),
+    )
+    .unwrap();
+    let output = rig(&["sim", path.to_str().unwrap()]);
+    assert_clean_failure(&output, 2, "unknown field `start_seconds`");
+    let _ = std::fs::remove_dir_all(dir);
+}
+
+#[test]
+fn invalid_value_names_field_value_and_allowed_range() {
+    let dir = scratch_dir("invalid");
+    let path = dir.join("invalid.toml");
+    let text = std::fs::read_to_string(scenario_path("hover-pulse")).unwrap();
+    std::fs::write(&path, text.replace("duration_s = 0.5", "duration_s = -0.5")).unwrap();
+    let output = rig(&["sim", path.to_str().unwrap()]);
+    assert_clean_failure(&output, 2, "disturbance.events[0].duration_s");
+    let stderr = String::from_utf8_lossy(&output.stderr);
+    assert!(
+        stderr.contains("-0.5") && stderr.contains("allowed"),
+        "{stderr}"
+    );
+    let _ = std::fs::remove_dir_all(dir);
+}
+
+#[test]
+fn unknown_controller_flag_lists_the_allowed_ones() {
+    let output = rig(&[
+        "sim",
+        scenario_path("hover-pulse").to_str().unwrap(),
+        "--controller",
+        "lqr",
+    ]);
+    let stderr = String::from_utf8_lossy(&output.stderr);
+    assert_eq!(output.status.code(), Some(2), "{stderr}");
+    assert!(stderr.contains("adrc, ladrc, pid, pid-weak"), "{stderr}");
+    assert!(!stderr.contains("panicked"));
+}
+
+#[test]
+fn unwritable_output_folder() {
+    let dir = scratch_dir("unwritable");
+    // A regular file where the output folder should be created.
+    let blocker = dir.join("file");
+    std::fs::write(&blocker, "not a folder").unwrap();
+    let out = blocker.join("run");
+    let output = rig(&[
+        "sim",
+        scenario_path("hover-pulse").to_str().unwrap(),
+        "--out",
+        out.to_str().unwrap(),
+    ]);
+    assert_clean_failure(&output, 3, "cannot write");
+    let _ = std::fs::remove_dir_all(dir);
+}
+
+#[test]
+fn compare_writes_table_and_figure() {
+    let dir = scratch_dir("compare");
+    let output = rig(&[
+        "compare",
+        scenario_path("hover-pulse").to_str().unwrap(),
+        "--out",
+        dir.to_str().unwrap(),
+    ]);
+    assert!(
+        output.status.success(),
+        "{}",
+        String::from_utf8_lossy(&output.stderr)
+    );
+    let table = std::fs::read_to_string(dir.join("comparison.md")).unwrap();
+    for controller in ["adrc", "ladrc", "pid", "pid-weak"] {
+        assert!(table.contains(&format!("| {controller} |")), "{table}");
+        assert!(dir.join(controller).join("telemetry.csv").exists());
+    }
+    let png = std::fs::read(dir.join("comparison.png")).unwrap();
+    assert_eq!(&png[..8], b"\x89PNG\r\n\x1a\n", "not a PNG");
+    let _ = std::fs::remove_dir_all(dir);
+}

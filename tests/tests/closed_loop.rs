@@ -1,0 +1,171 @@
+//! Closed-loop behaviour of the whole in-process rig, checked by invariants
+//! rather than recorded numbers.
+
+use std::path::Path;
+
+use controller_proc::ControllerKind;
+use rig::Scenario;
+use rig::compare::{compare, results_section, scenario_files};
+use rig::run::{RunOptions, run};
+use rig::sim::Simulation;
+use rig_tests::{scenario_path, workspace_root};
+
+fn scenario(text: &str) -> Scenario {
+    Scenario::parse(text, Path::new("inline.toml")).expect("valid inline scenario")
+}
+
+const CALM_HOVER: &str = r#"
+[scenario]
+name = "calm"
+duration_s = 10.0
+seed = 1
+[reference]
+kind = "hover"
+position_world_m = [0.0, 0.0, 5.0]
+"#;
+
+#[test]
+fn calm_hover_holds_position_with_every_controller() {
+    for kind in ControllerKind::ALL {
+        let mut simulation = Simulation::new(&scenario(CALM_HOVER).with_controller(kind)).unwrap();
+        let mut worst_m: f64 = 0.0;
+        for _ in 0..simulation.ticks() {
+            let record = simulation.step().unwrap();
+            let [x, y, z] = record.plant.truth.position_world_m;
+            worst_m = worst_m.max(x.hypot(y).hypot(z - 5.0));
+        }
+        // Starting exactly in trim, nothing may push the vehicle away.
+        assert!(worst_m < 1e-3, "{}: drifted {worst_m} m", kind.name());
+    }
+}
+
+#[test]
+fn position_step_settles_with_every_controller() {
+    let text = r#"
+[scenario]
+name = "step"
+duration_s = 12.0
+seed = 1
+[reference]
+kind = "steps"
+steps = [
+  { at_s = 0.0, position_world_m = [0.0, 0.0, 5.0] },
+  { at_s = 1.0, position_world_m = [1.0, -1.0, 6.0], yaw_rad = 0.5 },
+]
+"#;
+    for kind in ControllerKind::ALL {
+        let mut simulation = Simulation::new(&scenario(text).with_controller(kind)).unwrap();
+        let mut last = None;
+        for _ in 0..simulation.ticks() {
+            last = Some(simulation.step().unwrap());
+        }
+        let state = last.unwrap().plant.truth;
+        let [x, y, z] = state.position_world_m;
+        let error = (x - 1.0).hypot(y + 1.0).hypot(z - 6.0);
+        assert!(
+            error < 0.02,
+            "{}: {error} m from the set-point after 11 s",
+            kind.name()
+        );
+        assert!(
+            (state.euler_rpy_rad[2] - 0.5).abs() < 0.01,
+            "{}: yaw {}",
+            kind.name(),
+            state.euler_rpy_rad[2]
+        );
+    }
+}
+
+#[test]
+fn eso_estimates_a_constant_torque_disturbance() {
+    // hover-step: 0.05 N·m roll torque from 2 s. In steady state the roll
+    // ESO's z3 must equal the disturbance acceleration τ/Ixx (drag and
+    // coupling vanish at rest).
+    let mut simulation =
+        Simulation::new(&Scenario::load(&scenario_path("hover-step")).unwrap()).unwrap();
+    let mut last = None;
+    for _ in 0..simulation.ticks() {
+        last = Some(simulation.step().unwrap());
+    }
+    let z3 = last.unwrap().command.debug.eso_z3_rad_s2[0];
+    let expected = 0.05 / 0.017;
+    assert!(
+        (z3 - expected).abs() < 0.01 * expected,
+        "z3 {z3}, expected {expected}"
+    );
+}
+
+#[test]
+fn every_shipped_scenario_loads_and_compares() {
+    let files = scenario_files(&workspace_root().join("scenarios")).unwrap();
+    assert!(
+        files.len() >= 7,
+        "expected the seven required scenarios and more, found {}",
+        files.len()
+    );
+    for required in [
+        "hover-pulse",
+        "hover-step",
+        "hover-sine",
+        "hover-waves",
+        "gust-1cos",
+        "helix",
+        "ship-deck",
+    ] {
+        assert!(
+            files
+                .iter()
+                .any(|file| file.ends_with(format!("{required}.toml"))),
+            "missing {required}"
+        );
+    }
+    for file in &files {
+        let scenario = Scenario::load(file).unwrap();
+        let comparison = compare(&scenario, None).unwrap();
+        assert_eq!(comparison.runs.len(), ControllerKind::ALL.len());
+        for (kind, result) in &comparison.runs {
+            let metrics = &result.metrics;
+            assert_eq!(
+                metrics.ticks,
+                scenario.ticks(),
+                "{}: {}",
+                file.display(),
+                kind.name()
+            );
+            assert!(metrics.roll.rms_rad.is_finite() && metrics.x.rmse_m.is_finite());
+        }
+    }
+}
+
+#[test]
+fn ship_deck_landing_touches_down_gently() {
+    let scenario = Scenario::load(&scenario_path("ship-deck")).unwrap();
+    for kind in ControllerKind::ALL {
+        let result = run(&scenario.with_controller(kind), RunOptions::default()).unwrap();
+        let touchdown = result.metrics.touchdown.expect("the vehicle lands");
+        // Recovery limit for a deck landing: well under 1 m/s relative.
+        assert!(
+            touchdown.relative_vz_m_s > -1.0 && touchdown.relative_vz_m_s < 0.0,
+            "{}: {:?}",
+            kind.name(),
+            touchdown
+        );
+    }
+}
+
+#[test]
+fn readme_results_are_what_rig_report_generates() {
+    // The README's results section must be regenerated (`rig report`)
+    // whenever a scenario or the code changes what the rig computes.
+    let root = workspace_root();
+    let mut comparisons = Vec::new();
+    for file in scenario_files(&root.join("scenarios")).unwrap() {
+        comparisons.push(compare(&Scenario::load(&file).unwrap(), None).unwrap());
+    }
+    let section = results_section(&comparisons, Some("results"));
+    let readme = std::fs::read_to_string(root.join("README.md")).unwrap();
+    assert!(
+        readme.contains(section.trim_end()),
+        "README.md results are stale: run `cargo run --release -p rig -- report`"
+    );
+}
