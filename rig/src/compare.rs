@@ -132,7 +132,61 @@ fn recovery(seconds: Option<f64>) -> String {
     seconds.map_or_else(|| "not recovered".to_string(), |s| format!("{s:.3}"))
 }
 
+/// ADRC's scores over the baselines' on the focus axis (< 1: ADRC better).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Ratios {
+    pub peak_vs_pid: f64,
+    pub rms_vs_pid: f64,
+    pub position_vs_pid: f64,
+    pub peak_vs_weak: f64,
+}
+
+impl Ratios {
+    /// "0.48 (ADRC better)" for peak, RMS and position against the fair
+    /// PID, then the bare ratio against the weak PID.
+    fn cells(&self) -> [String; 4] {
+        let judged = |ratio: f64| format!("{ratio:.2} ({})", verdict(ratio));
+        [
+            judged(self.peak_vs_pid),
+            judged(self.rms_vs_pid),
+            judged(self.position_vs_pid),
+            format!("{:.2}", self.peak_vs_weak),
+        ]
+    }
+}
+
+/// Within ±5 % is called a tie: below that the difference is in the noise of
+/// tuning choices, not a property of the control law.
+fn verdict(ratio: f64) -> &'static str {
+    if ratio < 0.95 {
+        "ADRC better"
+    } else if ratio > 1.05 {
+        "PID better"
+    } else {
+        "about equal"
+    }
+}
+
 impl Comparison {
+    /// ADRC against the equal-bandwidth and the weak PID.
+    pub fn ratios(&self) -> Option<Ratios> {
+        let axis = self.scenario.metrics.focus_axis;
+        let adrc = self.metrics_of(ControllerKind::Adrc)?;
+        let pid = self.metrics_of(ControllerKind::Pid)?;
+        let weak = self.metrics_of(ControllerKind::PidWeak)?;
+        let ratio = |a: f64, b: f64| if b > 0.0 { a / b } else { f64::NAN };
+        let peak = |metrics: &RunMetrics| axis_metrics(metrics, axis).peak_deviation_rad.abs();
+        Some(Ratios {
+            peak_vs_pid: ratio(peak(adrc), peak(pid)),
+            rms_vs_pid: ratio(
+                axis_metrics(adrc, axis).rms_rad,
+                axis_metrics(pid, axis).rms_rad,
+            ),
+            position_vs_pid: ratio(position_rmse_m(adrc), position_rmse_m(pid)),
+            peak_vs_weak: ratio(peak(adrc), peak(weak)),
+        })
+    }
+
     fn metrics_of(&self, kind: ControllerKind) -> Option<&RunMetrics> {
         self.runs
             .iter()
@@ -198,45 +252,12 @@ impl Comparison {
                 touchdowns.join(", ")
             );
         }
-        if let (Some(adrc), Some(pid), Some(weak)) = (
-            self.metrics_of(ControllerKind::Adrc),
-            self.metrics_of(ControllerKind::Pid),
-            self.metrics_of(ControllerKind::PidWeak),
-        ) {
-            let ratio = |a: f64, b: f64| if b > 0.0 { a / b } else { f64::NAN };
-            let (adrc_axis, pid_axis, weak_axis) = (
-                axis_metrics(adrc, axis),
-                axis_metrics(pid, axis),
-                axis_metrics(weak, axis),
-            );
-            let peak_vs_pid = ratio(
-                adrc_axis.peak_deviation_rad.abs(),
-                pid_axis.peak_deviation_rad.abs(),
-            );
-            let rms_vs_pid = ratio(adrc_axis.rms_rad, pid_axis.rms_rad);
-            let peak_vs_weak = ratio(
-                adrc_axis.peak_deviation_rad.abs(),
-                weak_axis.peak_deviation_rad.abs(),
-            );
-            let position_vs_pid = ratio(position_rmse_m(adrc), position_rmse_m(pid));
-            // Within ±5 % is called a tie: below that the difference is in
-            // the noise of tuning choices, not a property of the law.
-            let verdict = |value: f64| {
-                if value < 0.95 {
-                    "ADRC better"
-                } else if value > 1.05 {
-                    "PID better"
-                } else {
-                    "about equal"
-                }
-            };
+        if let Some(ratios) = self.ratios() {
+            let [peak, rms, position, weak] = ratios.cells();
             let _ = writeln!(
                 text,
-                "\nADRC / equal-bandwidth PID: {name} peak ×{peak_vs_pid:.2} ({}), {name} RMS ×{rms_vs_pid:.2} ({}), \
-                 position RMSE ×{position_vs_pid:.2} ({}). ADRC / PD+weak-I: {name} peak ×{peak_vs_weak:.2}.",
-                verdict(peak_vs_pid),
-                verdict(rms_vs_pid),
-                verdict(position_vs_pid),
+                "\nADRC / equal-bandwidth PID: {name} peak ×{peak}, {name} RMS ×{rms}, \
+                 position RMSE ×{position}. ADRC / PD+weak-I: {name} peak ×{weak}."
             );
         }
         text
@@ -262,6 +283,27 @@ pub fn scenario_files(dir: &Path) -> std::io::Result<Vec<PathBuf>> {
 pub fn results_section(comparisons: &[Comparison], figures_dir: Option<&str>) -> String {
     let mut text = String::new();
     let _ = writeln!(text, "{README_BEGIN}");
+    let _ = writeln!(
+        text,
+        "\nSummary: ADRC's score divided by the equal-bandwidth PID's (below 1: ADRC better; \
+         within 0.95–1.05: about equal), on each scenario's focus axis.\n"
+    );
+    let _ = writeln!(
+        text,
+        "| scenario | axis | peak ADRC/PID | RMS ADRC/PID | position RMSE ADRC/PID | peak ADRC/PD+weak-I |"
+    );
+    let _ = writeln!(text, "|---|---|---:|---:|---:|---:|");
+    for comparison in comparisons {
+        if let Some(ratios) = comparison.ratios() {
+            let [peak, rms, position, weak] = ratios.cells();
+            let _ = writeln!(
+                text,
+                "| `{}` | {} | {peak} | {rms} | {position} | {weak} |",
+                comparison.scenario.scenario.name,
+                comparison.scenario.metrics.focus_axis.name(),
+            );
+        }
+    }
     for comparison in comparisons {
         let meta = &comparison.scenario.scenario;
         let _ = writeln!(
