@@ -38,15 +38,18 @@ fn register_font() -> Result<(), String> {
     result
 }
 
-fn padded_range(values: impl Iterator<Item = f64>) -> std::ops::Range<f64> {
+/// Data range plus 8 % margins, at least `min_span` wide so a quiet signal
+/// shows as a flat line instead of magnified rounding noise.
+fn padded_range(values: impl Iterator<Item = f64>, min_span: f64) -> std::ops::Range<f64> {
     let (low, high) = values.fold((f64::INFINITY, f64::NEG_INFINITY), |(low, high), value| {
         (low.min(value), high.max(value))
     });
     if !low.is_finite() || !high.is_finite() {
         return -1.0..1.0;
     }
-    let span = (high - low).max(1e-3);
-    (low - 0.08 * span)..(high + 0.08 * span)
+    let centre = 0.5 * (low + high);
+    let half = 0.5 * (high - low).max(min_span) * 1.08;
+    (centre - half)..(centre + half)
 }
 
 type Extract = fn(&TraceSample) -> f64;
@@ -56,6 +59,8 @@ struct Panel {
     y_label: &'static str,
     actual: Extract,
     reference: Option<Extract>,
+    /// Smallest y span shown, in the panel's units.
+    min_span: f64,
 }
 
 fn draw_time_panel<DB: DrawingBackend>(
@@ -73,7 +78,7 @@ fn draw_time_panel<DB: DrawingBackend>(
                 .chain(panel.reference.map(|reference| reference(sample)))
         })
     });
-    let y_range = padded_range(values);
+    let y_range = padded_range(values, panel.min_span);
     let mut chart = ChartBuilder::on(area)
         .caption(panel.caption, ("sans-serif", 19))
         .margin(12)
@@ -135,7 +140,7 @@ fn draw_top_view<DB: DrawingBackend>(
             .iter()
             .flat_map(|p| [p.position_world_m[1], p.position_ref_world_m[1]])
     });
-    let (x_range, y_range) = (padded_range(xs), padded_range(ys));
+    let (x_range, y_range) = (padded_range(xs, 0.05), padded_range(ys, 0.05));
     let mut chart = ChartBuilder::on(area)
         .caption("trajectory, top view", ("sans-serif", 19))
         .margin(12)
@@ -191,24 +196,28 @@ pub fn comparison_figure(path: &Path, title: &str, series: &[Series<'_>]) -> Res
             y_label: "roll [deg]",
             actual: |s| s.attitude_rpy_rad[0].to_degrees(),
             reference: Some(|s| s.attitude_ref_rpy_rad[0].to_degrees()),
+            min_span: 0.05,
         },
         Panel {
             caption: "pitch",
             y_label: "pitch [deg]",
             actual: |s| s.attitude_rpy_rad[1].to_degrees(),
             reference: Some(|s| s.attitude_ref_rpy_rad[1].to_degrees()),
+            min_span: 0.05,
         },
         Panel {
             caption: "yaw",
             y_label: "yaw [deg]",
             actual: |s| s.attitude_rpy_rad[2].to_degrees(),
             reference: Some(|s| s.attitude_ref_rpy_rad[2].to_degrees()),
+            min_span: 0.05,
         },
         Panel {
             caption: "altitude",
             y_label: "z [m]",
             actual: |s| s.position_world_m[2],
             reference: Some(|s| s.position_ref_world_m[2]),
+            min_span: 0.01,
         },
         Panel {
             caption: "position error |p_ref − p|",
@@ -220,6 +229,7 @@ pub fn comparison_figure(path: &Path, title: &str, series: &[Series<'_>]) -> Res
                 x.hypot(y).hypot(z)
             },
             reference: None,
+            min_span: 0.01,
         },
     ];
     for (area, panel) in areas.iter().zip(&panels) {
