@@ -12,8 +12,10 @@
 //! the ZYX (yaw-pitch-roll) Euler angles of the body in the world frame.
 
 pub mod config;
+pub mod control;
 pub mod msgs;
 pub mod noise;
 
 pub use config::InvalidField;
+pub use control::*;
 pub use msgs::*;

@@ -12,6 +12,8 @@
 
 use core::mem::size_of;
 
+use iceoryx2::prelude::ZeroCopySend;
+
 /// Number of rotors (and ESCs) on the X quadrotor.
 ///
 /// Motor numbering (PX4 quad-X positions, expressed in the FLU body frame,
@@ -41,7 +43,7 @@ pub fn tick_time_s(tick: u64) -> f64 {
 
 /// Header carried by every message.
 #[repr(C)]
-#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, ZeroCopySend)]
 pub struct Stamp {
     /// Tick index this message belongs to.
     pub tick: u64,
@@ -65,7 +67,7 @@ impl Stamp {
 
 /// Rigid-body state of the vehicle.
 #[repr(C)]
-#[derive(Clone, Copy, Debug, Default, PartialEq)]
+#[derive(Clone, Copy, Debug, Default, PartialEq, ZeroCopySend)]
 pub struct VehicleState {
     /// Centre of gravity, world frame, m.
     pub position_world_m: [f64; 3],
@@ -83,7 +85,7 @@ pub struct VehicleState {
 
 /// Ship deck state as the plant last received it (relayed to the controller).
 #[repr(C)]
-#[derive(Clone, Copy, Debug, Default, PartialEq)]
+#[derive(Clone, Copy, Debug, Default, PartialEq, ZeroCopySend)]
 pub struct DeckObservation {
     /// True when a deck exists and has been received at least once.
     pub valid: bool,
@@ -102,7 +104,7 @@ pub struct DeckObservation {
 
 /// Contact flags of the plant.
 #[repr(C)]
-#[derive(Clone, Copy, Debug, Default, PartialEq)]
+#[derive(Clone, Copy, Debug, Default, PartialEq, ZeroCopySend)]
 pub struct ContactState {
     /// The vehicle rests on (or is pressed against) the ground or deck.
     pub in_contact: bool,
@@ -116,7 +118,8 @@ pub struct ContactState {
 
 /// Published by the plant at the start of tick k: the state at time k·dt.
 #[repr(C)]
-#[derive(Clone, Copy, Debug, Default, PartialEq)]
+#[derive(Clone, Copy, Debug, Default, PartialEq, ZeroCopySend)]
+#[type_name("rig_msgs::PlantState.v1")]
 pub struct PlantState {
     pub stamp: Stamp,
     /// True state.
@@ -132,7 +135,8 @@ pub struct PlantState {
 
 /// Environment inputs for the step from tick k to k+1.
 #[repr(C)]
-#[derive(Clone, Copy, Debug, Default, PartialEq)]
+#[derive(Clone, Copy, Debug, Default, PartialEq, ZeroCopySend)]
+#[type_name("rig_msgs::Disturbance.v1")]
 pub struct Disturbance {
     pub stamp: Stamp,
     /// Wind velocity at the vehicle, world frame, m/s.
@@ -147,7 +151,7 @@ pub struct Disturbance {
 
 /// Controller internals published with every command, for telemetry.
 #[repr(C)]
-#[derive(Clone, Copy, Debug, Default, PartialEq)]
+#[derive(Clone, Copy, Debug, Default, PartialEq, ZeroCopySend)]
 pub struct ControllerDebug {
     /// Position reference, world frame, m.
     pub position_ref_world_m: [f64; 3],
@@ -173,7 +177,8 @@ pub struct ControllerDebug {
 
 /// Controller output for tick k.
 #[repr(C)]
-#[derive(Clone, Copy, Debug, Default, PartialEq)]
+#[derive(Clone, Copy, Debug, Default, PartialEq, ZeroCopySend)]
+#[type_name("rig_msgs::MotorCommand.v1")]
 pub struct MotorCommand {
     pub stamp: Stamp,
     /// Rotor speed set-point per motor, rad/s (motor numbering: [`MOTOR_COUNT`]).
@@ -184,7 +189,8 @@ pub struct MotorCommand {
 /// ESC side's answer for tick k: the rotor speeds the plant integrates with
 /// from k to k+1.
 #[repr(C)]
-#[derive(Clone, Copy, Debug, Default, PartialEq)]
+#[derive(Clone, Copy, Debug, Default, PartialEq, ZeroCopySend)]
+#[type_name("rig_msgs::EscFeedback.v1")]
 pub struct EscFeedback {
     pub stamp: Stamp,
     /// Rotor speed per motor over the coming step, rad/s.
@@ -193,6 +199,23 @@ pub struct EscFeedback {
     /// (0..=8191 = 0..100 % of the ESC's speed range).
     pub raw_command: [i16; MOTOR_COUNT],
 }
+
+/// A message of the tick chain: it carries the tick it belongs to.
+pub trait Stamped {
+    fn stamp(&self) -> &Stamp;
+}
+
+macro_rules! stamped {
+    ($($message:ty),*) => {
+        $(impl Stamped for $message {
+            fn stamp(&self) -> &Stamp {
+                &self.stamp
+            }
+        })*
+    };
+}
+
+stamped!(PlantState, Disturbance, MotorCommand, EscFeedback);
 
 // The wire contract is fixed-size; a layout change must be deliberate.
 const _: () = assert!(size_of::<Stamp>() == 24);

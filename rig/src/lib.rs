@@ -3,8 +3,10 @@
 //! command-line shell around it.
 
 pub mod compare;
+pub mod launch;
 pub mod metrics;
 pub mod plot;
+pub mod process;
 pub mod run;
 pub mod scenario;
 pub mod sim;

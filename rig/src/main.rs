@@ -12,7 +12,9 @@ use clap::{Parser, Subcommand};
 use indicatif::{ProgressBar, ProgressStyle};
 
 use rig::compare::{self, CompareError, Comparison};
+use rig::launch::{LaunchOptions, launch};
 use rig::metrics::RunMetrics;
+use rig::process::RunArgs;
 use rig::run::{RunError, RunOptions, run};
 use rig::scenario::{ControllerChoice, Scenario};
 
@@ -47,6 +49,15 @@ enum Command {
     Compare {
         scenario: PathBuf,
         /// Output folder (default: out/<scenario>).
+        #[arg(long)]
+        out: Option<PathBuf>,
+    },
+    /// Run the scenario as four processes over iceoryx2 (lockstep or realtime);
+    /// writes telemetry.csv, metrics.json and timing.json.
+    Run {
+        #[command(flatten)]
+        run: RunArgs,
+        /// Output folder (default: out/<scenario>/run-<mode>).
         #[arg(long)]
         out: Option<PathBuf>,
     },
@@ -208,6 +219,67 @@ fn sim(
     Ok(())
 }
 
+fn run_rig(args: &RunArgs, out: Option<PathBuf>) -> Result<(), Failure> {
+    let scenario = load(&args.scenario, args.seed)?;
+    let mode = match args.mode {
+        rig::process::ModeArg::Lockstep => "lockstep",
+        rig::process::ModeArg::Realtime => "realtime",
+    };
+    let out = out.unwrap_or_else(|| {
+        Path::new("out")
+            .join(&scenario.scenario.name)
+            .join(format!("run-{mode}"))
+    });
+    let bar = ProgressBar::new(scenario.ticks());
+    bar.set_style(
+        ProgressStyle::with_template(
+            "{prefix} [{bar:40}] {pos}/{len} ticks ({per_sec}, eta {eta})",
+        )
+        .map_err(Failure::output)?
+        .progress_chars("=> "),
+    );
+    bar.set_prefix(format!("{} / {mode}", scenario.scenario.name));
+    let mut on_progress = |done: u64| bar.set_position(done);
+    let outcome = launch(LaunchOptions {
+        args,
+        out_dir: &out,
+        progress: Some(&mut on_progress),
+    });
+    bar.finish_and_clear();
+    let outcome = outcome.map_err(|error| Failure {
+        code: error.exit_code(),
+        error: error.into(),
+    })?;
+    print_summary(&outcome.metrics, outcome.timing.wall_s);
+    let timing = &outcome.timing;
+    println!(
+        "{} ticks through 4 processes: {:.0} ticks/s ({:.1}× real time); recorder dropped {} ticks",
+        timing.ticks, timing.ticks_per_s, timing.real_time_factor, timing.recorder_dropped_ticks
+    );
+    println!(
+        "{:<17} {:>8} {:>8} {:>10} {:>10} {:>10} {:>10} {:>10}",
+        "process", "misses", "grace", "late p50", "late p99", "late max", "exec p50", "exec p99"
+    );
+    for process in &timing.processes {
+        println!(
+            "{:<17} {:>8} {:>8} {:>8.1}µs {:>8.1}µs {:>8.1}µs {:>8.1}µs {:>8.1}µs",
+            process.process,
+            process.misses,
+            process.grace_misses,
+            process.lateness.p50_us,
+            process.lateness.p99_us,
+            process.lateness.max_us,
+            process.execution.p50_us,
+            process.execution.p99_us
+        );
+    }
+    println!(
+        "wrote {}/{{telemetry.csv,metrics.json,timing.json}}",
+        out.display()
+    );
+    Ok(())
+}
+
 fn compare_one(path: &Path, out: &Path, telemetry: bool) -> Result<Comparison, Failure> {
     let scenario = load(path, None)?;
     let started = Instant::now();
@@ -296,6 +368,7 @@ fn main() -> ExitCode {
             out,
             readme,
         } => report(&scenarios, &out, &readme),
+        Command::Run { run, out } => run_rig(&run, out),
     };
     match outcome {
         Ok(()) => ExitCode::SUCCESS,

@@ -38,43 +38,57 @@ pub struct Simulation {
     ticks: u64,
 }
 
+/// The plant node of a scenario (same construction in every mode).
+pub fn build_plant(scenario: &Scenario) -> Result<PlantNode, InvalidField> {
+    PlantNode::new(
+        &scenario.vehicle,
+        &scenario.initial,
+        &scenario.sensors,
+        scenario.scenario.seed,
+        scenario.simulation.plant_substeps,
+    )
+}
+
+/// The disturbance node of a scenario.
+pub fn build_disturbance(scenario: &Scenario) -> Result<DisturbanceModel, InvalidField> {
+    DisturbanceModel::new(&scenario.disturbance, scenario.scenario.seed, TICK_PERIOD_S)
+}
+
+/// The controller of a scenario, initialised on the plant's initial state.
+pub fn build_controller(scenario: &Scenario) -> Result<FlightController, InvalidField> {
+    let initial_state = build_plant(scenario)?.quadrotor().vehicle_state();
+    Ok(FlightController::new(
+        &scenario.controller,
+        &scenario.reference,
+        &scenario.controller_model(),
+        &initial_state,
+        TICK_PERIOD_S,
+    ))
+}
+
+/// The simulated ESC bank of a scenario. The motors start at hover speed,
+/// matching the plant's initial specific force.
+pub fn build_esc(scenario: &Scenario) -> SimEscBank {
+    let rotor = &scenario.vehicle.rotor;
+    SimEscBank::new(
+        MotorParams {
+            min_speed_rad_s: rotor.min_speed_rad_s,
+            max_speed_rad_s: rotor.max_speed_rad_s,
+            time_constant_s: rotor.time_constant_s,
+        },
+        scenario.vehicle.hover_speed_rad_s(),
+        TICK_PERIOD_S,
+    )
+}
+
 impl Simulation {
     /// Builds every node from a validated scenario.
     pub fn new(scenario: &Scenario) -> Result<Self, InvalidField> {
-        let seed = scenario.scenario.seed;
-        let plant = PlantNode::new(
-            &scenario.vehicle,
-            &scenario.initial,
-            &scenario.sensors,
-            seed,
-            scenario.simulation.plant_substeps,
-        )?;
-        let disturbance = DisturbanceModel::new(&scenario.disturbance, seed, TICK_PERIOD_S)?;
-        let initial_state = plant.quadrotor().vehicle_state();
-        let controller = FlightController::new(
-            &scenario.controller,
-            &scenario.reference,
-            &scenario.controller_model(),
-            &initial_state,
-            TICK_PERIOD_S,
-        );
-        let rotor = &scenario.vehicle.rotor;
-        // The motors start at hover speed, matching the plant's initial
-        // specific force; a scenario starting on the ground settles at once.
-        let esc = SimEscBank::new(
-            MotorParams {
-                min_speed_rad_s: rotor.min_speed_rad_s,
-                max_speed_rad_s: rotor.max_speed_rad_s,
-                time_constant_s: rotor.time_constant_s,
-            },
-            scenario.vehicle.hover_speed_rad_s(),
-            TICK_PERIOD_S,
-        );
         Ok(Self {
-            plant,
-            disturbance,
-            controller,
-            esc,
+            plant: build_plant(scenario)?,
+            disturbance: build_disturbance(scenario)?,
+            controller: build_controller(scenario)?,
+            esc: build_esc(scenario),
             ticks: scenario.ticks(),
         })
     }

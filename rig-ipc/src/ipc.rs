@@ -1,0 +1,302 @@
+//! iceoryx2 plumbing shared by the rig's processes and the launcher.
+//!
+//! Every rig instance lives under its own iceoryx2 prefix `rig_<id>_`, so
+//! rigs with different ids never share a segment, a service or a node
+//! registry. Every service is opened with the same quality-of-service limits
+//! from this one module (`open_or_create`), so whichever process comes first
+//! creates it with the final limits and the others' opens always match.
+//!
+//! Data services keep one sample per tick for a window of ticks, enough for
+//! the launcher's recorder, which trails the tick chain by at most
+//! [`RECORD_WINDOW_TICKS`]; chain consumers drain their queue every tick.
+//! Each process has one event "inbox" that every producer of its inputs
+//! notifies, so a process blocks on one listener whatever its fan-in.
+
+use core::time::Duration;
+
+use iceoryx2::node::NodeState;
+use iceoryx2::port::listener::Listener;
+use iceoryx2::port::notifier::Notifier;
+use iceoryx2::port::publisher::Publisher;
+use iceoryx2::port::subscriber::Subscriber;
+use iceoryx2::prelude::*;
+use rig_msgs::{ProcessRole, services};
+
+/// The iceoryx2 service flavour of the rig: shared memory between processes.
+pub type Transport = ipc::Service;
+
+/// How far the plant may run ahead of the recorder in lockstep, ticks.
+pub const RECORD_WINDOW_TICKS: u64 = 1024;
+
+/// Queue depth of every data service's subscribers: the recorder's window
+/// plus slack for the one tick a producer may be ahead of the plant.
+pub const SUBSCRIBER_BUFFER: usize = RECORD_WINDOW_TICKS as usize + 8;
+
+/// Queue depth requested by chain consumers. They drain every tick; the
+/// depth only matters in realtime, where it rides out a consumer stall of
+/// this many ticks without dropping samples.
+pub const CHAIN_BUFFER: usize = 32;
+
+/// Why an iceoryx2 operation failed, with what was being done.
+#[derive(Debug, thiserror::Error)]
+#[error("iceoryx2: {action}: {detail}")]
+pub struct IpcError {
+    pub action: String,
+    pub detail: String,
+}
+
+impl IpcError {
+    fn new(action: impl Into<String>, detail: impl core::fmt::Debug) -> Self {
+        Self {
+            action: action.into(),
+            detail: format!("{detail:?}"),
+        }
+    }
+}
+
+/// Checks a rig id: 1–32 characters from `a-z`, `0-9`, `_`, `-`, because it
+/// becomes part of file names under `/dev/shm`.
+pub fn validate_rig_id(rig_id: &str) -> Result<(), String> {
+    let valid = !rig_id.is_empty()
+        && rig_id.len() <= 32
+        && rig_id
+            .chars()
+            .all(|c| c.is_ascii_lowercase() || c.is_ascii_digit() || c == '_' || c == '-');
+    if valid {
+        Ok(())
+    } else {
+        Err(format!(
+            "rig id `{rig_id}` is not allowed (1 to 32 characters from a-z, 0-9, '_' and '-')"
+        ))
+    }
+}
+
+/// The iceoryx2 prefix of a rig.
+pub fn rig_prefix(rig_id: &str) -> String {
+    format!("rig_{rig_id}_")
+}
+
+/// iceoryx2 configuration of rig `rig_id`.
+pub fn rig_config(rig_id: &str) -> Result<Config, IpcError> {
+    validate_rig_id(rig_id).map_err(|message| IpcError::new("rig id", message))?;
+    let mut config = Config::default();
+    let prefix = rig_prefix(rig_id);
+    config.global.prefix = FileName::new(prefix.as_bytes())
+        .map_err(|error| IpcError::new(format!("prefix {prefix}"), error))?;
+    Ok(config)
+}
+
+/// Removes what crashed processes of this rig left behind (nodes whose
+/// owner died, e.g. after `kill -9`), so the next run starts clean.
+/// Returns the number of dead nodes cleaned up.
+pub fn cleanup_dead_nodes(config: &Config) -> Result<usize, IpcError> {
+    let mut dead = Vec::new();
+    Node::<Transport>::list(config, |state| {
+        if let NodeState::Dead(view) = state {
+            dead.push(view);
+        }
+        CallbackProgression::Continue
+    })
+    .map_err(|error| IpcError::new("list nodes", error))?;
+    let count = dead.len();
+    for view in dead {
+        view.try_remove_stale_resources()
+            .map_err(|error| IpcError::new("remove a dead node's resources", error))?;
+    }
+    Ok(count)
+}
+
+/// One process's iceoryx2 node.
+pub struct RigNode {
+    node: Node<Transport>,
+}
+
+impl RigNode {
+    /// Creates the node of `role` in rig `rig_id`. Signal handling is left
+    /// to the process (the launcher decides how a run stops).
+    pub fn new(rig_id: &str, role: ProcessRole) -> Result<Self, IpcError> {
+        let config = rig_config(rig_id)?;
+        let name = NodeName::new(role.name()).map_err(|error| IpcError::new("node name", error))?;
+        let node = NodeBuilder::new()
+            .name(&name)
+            .signal_handling_mode(SignalHandlingMode::Disabled)
+            .config(&config)
+            .create::<Transport>()
+            .map_err(|error| IpcError::new(format!("create node {}", role.name()), error))?;
+        Ok(Self { node })
+    }
+
+    pub fn node(&self) -> &Node<Transport> {
+        &self.node
+    }
+
+    fn service_name(name: &str) -> Result<ServiceName, IpcError> {
+        ServiceName::new(name).map_err(|error| IpcError::new(format!("service name {name}"), error))
+    }
+
+    fn pub_sub<T: core::fmt::Debug + ZeroCopySend + Copy + 'static>(
+        &self,
+        name: &str,
+    ) -> Result<
+        iceoryx2::service::port_factory::publish_subscribe::PortFactory<Transport, T, ()>,
+        IpcError,
+    > {
+        // Health has one publisher per process; everything else one.
+        let publishers = if name == services::HEALTH { 8 } else { 2 };
+        self.node
+            .service_builder(&Self::service_name(name)?)
+            .publish_subscribe::<T>()
+            .max_publishers(publishers)
+            .max_subscribers(6)
+            .max_nodes(8)
+            .history_size(0)
+            .subscriber_max_buffer_size(SUBSCRIBER_BUFFER)
+            .subscriber_max_borrowed_samples(2)
+            .enable_safe_overflow(true)
+            .open_or_create()
+            .map_err(|error| IpcError::new(format!("open service {name}"), error))
+    }
+
+    /// A publisher on data service `name`.
+    pub fn publisher<T: core::fmt::Debug + ZeroCopySend + Copy + 'static>(
+        &self,
+        name: &str,
+    ) -> Result<Publisher<Transport, T, ()>, IpcError> {
+        self.pub_sub::<T>(name)?
+            .publisher_builder()
+            .create()
+            .map_err(|error| IpcError::new(format!("publisher on {name}"), error))
+    }
+
+    /// A subscriber on data service `name` holding up to `buffer` samples.
+    pub fn subscriber<T: core::fmt::Debug + ZeroCopySend + Copy + 'static>(
+        &self,
+        name: &str,
+        buffer: usize,
+    ) -> Result<Subscriber<Transport, T, ()>, IpcError> {
+        self.pub_sub::<T>(name)?
+            .subscriber_builder()
+            .buffer_size(buffer)
+            .create()
+            .map_err(|error| IpcError::new(format!("subscriber on {name}"), error))
+    }
+
+    fn inbox_service(
+        &self,
+        role: ProcessRole,
+    ) -> Result<iceoryx2::service::port_factory::event::PortFactory<Transport>, IpcError> {
+        let name = services::inbox(role);
+        self.node
+            .service_builder(&Self::service_name(&name)?)
+            .event()
+            .max_notifiers(8)
+            .max_listeners(2)
+            .max_nodes(8)
+            .event_id_max_value(16)
+            .open_or_create()
+            .map_err(|error| IpcError::new(format!("open event service {name}"), error))
+    }
+
+    /// The listener on this process's own inbox.
+    pub fn inbox(&self, role: ProcessRole) -> Result<Inbox, IpcError> {
+        let listener = self
+            .inbox_service(role)?
+            .listener_builder()
+            .create()
+            .map_err(|error| {
+                IpcError::new(format!("listener on {}", services::inbox(role)), error)
+            })?;
+        Ok(Inbox { listener })
+    }
+
+    /// A notifier that wakes `role`.
+    pub fn waker(&self, role: ProcessRole) -> Result<Waker, IpcError> {
+        let notifier = self
+            .inbox_service(role)?
+            .notifier_builder()
+            .create()
+            .map_err(|error| {
+                IpcError::new(format!("notifier on {}", services::inbox(role)), error)
+            })?;
+        Ok(Waker { notifier, role })
+    }
+}
+
+/// The event a process blocks on.
+pub struct Inbox {
+    listener: Listener<Transport>,
+}
+
+impl Inbox {
+    /// Blocks until notified or `timeout` passes, then consumes every
+    /// pending notification (they coalesce; they are only a wake-up, the
+    /// data is always read from the subscribers). Returns whether any
+    /// notification had arrived.
+    pub fn wait(&self, timeout: Duration) -> Result<bool, IpcError> {
+        let woken = self
+            .listener
+            .timed_wait(|_| {}, timeout)
+            .map_err(|error| IpcError::new("wait on inbox", error))?;
+        let drained = self
+            .listener
+            .try_wait(|_| {})
+            .map_err(|error| IpcError::new("drain inbox", error))?;
+        Ok(woken + drained > 0)
+    }
+}
+
+/// Wakes another process's inbox.
+pub struct Waker {
+    notifier: Notifier<Transport>,
+    role: ProcessRole,
+}
+
+impl Waker {
+    pub fn wake(&self) -> Result<(), IpcError> {
+        self.notifier
+            .notify()
+            .map(|_| ())
+            .map_err(|error| IpcError::new(format!("notify {}", self.role.name()), error))
+    }
+}
+
+/// Publishes a copy of `value` (the messages are small `Copy` structs; the
+/// copy into the loaned slot is the only copy on the way).
+pub fn send<T: core::fmt::Debug + ZeroCopySend + Copy + 'static>(
+    publisher: &Publisher<Transport, T, ()>,
+    value: T,
+    what: &str,
+) -> Result<(), IpcError> {
+    let sample = publisher
+        .loan_uninit()
+        .map_err(|error| IpcError::new(format!("loan {what}"), error))?;
+    sample
+        .write_payload(value)
+        .send()
+        .map(|_| ())
+        .map_err(|error| IpcError::new(format!("send {what}"), error))
+}
+
+/// Takes the next sample, copied out.
+pub fn receive<T: core::fmt::Debug + ZeroCopySend + Copy + 'static>(
+    subscriber: &Subscriber<Transport, T, ()>,
+    what: &str,
+) -> Result<Option<T>, IpcError> {
+    subscriber
+        .receive()
+        .map(|sample| sample.map(|sample| *sample.payload()))
+        .map_err(|error| IpcError::new(format!("receive {what}"), error))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn rig_ids_are_checked() {
+        assert!(validate_rig_id("bench_1").is_ok());
+        assert!(validate_rig_id("").is_err());
+        assert!(validate_rig_id("Rig/1").unwrap_err().contains("a-z"));
+        assert_eq!(rig_prefix("7"), "rig_7_");
+    }
+}

@@ -1,0 +1,77 @@
+//! `esc-bridge`: the ESC side of the rig as a process.
+//!
+//! `--esc sim` (the only backend until the CAN issue) answers motor command
+//! k with the simulated ESC bank's rotor speeds for the step k → k+1, then
+//! wakes the plant. On a stop or a failure it commands zero: with simulated
+//! ESCs that is the last message it publishes.
+
+use clap::Parser;
+use rig::process::{ProcessTiming, RunArgs, run_process};
+use rig::sim::build_esc;
+use rig_ipc::ipc::{self, CHAIN_BUFFER};
+use rig_ipc::realtime::monotonic_now_ns;
+use rig_msgs::{EscFeedback, MotorCommand, ProcessRole, services};
+
+/// ESC backends.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum)]
+enum EscBackend {
+    /// The simulated ESC bank (first-order motors, RawCommand quantisation).
+    Sim,
+}
+
+#[derive(Parser)]
+#[command(name = "esc-bridge", version, about = "quadrig ESC bridge process")]
+struct Args {
+    #[command(flatten)]
+    run: RunArgs,
+    /// ESC backend.
+    #[arg(long, value_enum, default_value = "sim")]
+    esc: EscBackend,
+}
+
+const ROLE: ProcessRole = ProcessRole::EscBridge;
+
+fn main() -> std::process::ExitCode {
+    let args = Args::parse();
+    let EscBackend::Sim = args.esc;
+    run_process(
+        ROLE,
+        &args.run,
+        |shell, run| {
+            let bank = build_esc(&run.scenario);
+            let commands = shell
+                .node
+                .subscriber::<MotorCommand>(services::MOTOR_COMMAND, CHAIN_BUFFER)?;
+            let output = shell
+                .node
+                .publisher::<EscFeedback>(services::ESC_FEEDBACK)?;
+            let plant = shell.node.waker(ProcessRole::Plant)?;
+            Ok((bank, commands, output, plant))
+        },
+        |shell, run, start, (mut bank, commands, output, plant)| {
+            let mut timing = ProcessTiming::new(run, start, ROLE);
+            let mut tick = 0;
+            while tick < start.ticks {
+                let waiting_since = monotonic_now_ns();
+                let command = match shell.await_input(&commands, tick, ProcessRole::Controller) {
+                    Ok(command) => command,
+                    Err(error) => {
+                        // Failsafe: the motors get a zero command before we go.
+                        eprintln!("esc-bridge: commanding zero at tick {tick}");
+                        bank.update(&MotorCommand::default());
+                        return Err(error);
+                    }
+                };
+                timing.skipped(tick, command.stamp.tick)?;
+                tick = command.stamp.tick;
+                let release = timing.release(tick, waiting_since);
+                let feedback = bank.update(&command);
+                ipc::send(&output, feedback, "ESC feedback")?;
+                plant.wake()?;
+                timing.record(tick, &release, monotonic_now_ns())?;
+                tick += 1;
+            }
+            Ok(timing.summary())
+        },
+    )
+}

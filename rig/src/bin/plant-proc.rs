@@ -1,0 +1,289 @@
+//! `plant-proc`: the simulated quadrotor as a rig process, and the clock
+//! master of the tick chain.
+//!
+//! Per tick k: (lockstep) wait until the recorder is within its window, or
+//! (realtime) sleep until the absolute release t0 + k·1 ms; publish plant
+//! state k and wake the disturbance and controller processes; collect
+//! disturbance k and ESC feedback k; integrate to k+1 with exactly those.
+//!
+//! Realtime: inputs not in by the next release are a deadline miss; the
+//! plant then integrates with the last inputs it has (the physical world does
+//! not wait) and counts the miss. An input missing for 100 consecutive ticks
+//! (100 ms) means its producer died or stalled: the plant stops and names it.
+
+use std::time::{Duration, Instant};
+
+use clap::Parser;
+use iceoryx2::port::publisher::Publisher;
+use iceoryx2::port::subscriber::Subscriber;
+use plant_proc::PlantNode;
+use rig::process::{
+    ProcessError, ProcessTiming, REALTIME_PEER_TIMEOUT, ResolvedRun, RunArgs, Shell, run_process,
+};
+use rig::sim::build_plant;
+use rig_ipc::ipc::{self, CHAIN_BUFFER, RECORD_WINDOW_TICKS};
+use rig_ipc::ipc::{Transport, Waker};
+use rig_ipc::realtime::TimingSummary;
+use rig_ipc::realtime::{Pacer, Release, monotonic_now_ns};
+use rig_msgs::RunControl;
+use rig_msgs::{
+    Disturbance, EscFeedback, PlantState, ProcessRole, RecorderProgress, RunMode, Stamp, Stamped,
+    TICK_PERIOD_NS, services,
+};
+
+/// Realtime: the plant's timer fires this long before each release and the
+/// rest is spun, so timer wake-up lateness does not delay the tick.
+const REALTIME_TIMER_MARGIN: Duration = Duration::from_micros(200);
+
+#[derive(Parser)]
+#[command(
+    name = "plant-proc",
+    version,
+    about = "quadrig plant process (clock master)"
+)]
+struct Args {
+    #[command(flatten)]
+    run: RunArgs,
+}
+
+/// Latest sample of one input and how long it has been missing.
+struct InputSlot<T> {
+    peer: ProcessRole,
+    current: Option<T>,
+    held: Option<T>,
+    consecutive_misses: u64,
+}
+
+impl<T: Stamped + Copy> InputSlot<T> {
+    fn new(peer: ProcessRole) -> Self {
+        Self {
+            peer,
+            current: None,
+            held: None,
+            consecutive_misses: 0,
+        }
+    }
+
+    /// Takes a received sample for `tick`; older ones are late (realtime) and
+    /// dropped, newer ones break the chain.
+    fn offer(&mut self, sample: T, tick: u64) -> Result<(), ProcessError> {
+        let received = sample.stamp().tick;
+        if received == tick {
+            self.current = Some(sample);
+        } else if received > tick {
+            return Err(ProcessError::StaleInput {
+                peer: self.peer,
+                expected: tick,
+                received,
+            });
+        }
+        Ok(())
+    }
+}
+
+const ROLE: ProcessRole = ProcessRole::Plant;
+
+fn main() -> std::process::ExitCode {
+    let args = Args::parse();
+    run_process(ROLE, &args.run, setup, tick_loop)
+}
+
+/// Everything the plant builds before it reports ready.
+struct Built {
+    plant: PlantNode,
+    states: Publisher<Transport, PlantState, ()>,
+    disturbances: Subscriber<Transport, Disturbance, ()>,
+    feedbacks: Subscriber<Transport, EscFeedback, ()>,
+    progress: Subscriber<Transport, RecorderProgress, ()>,
+    wake_disturbance: Waker,
+    wake_controller: Waker,
+}
+
+fn setup(shell: &Shell, run: &ResolvedRun) -> Result<Built, ProcessError> {
+    Ok(Built {
+        plant: build_plant(&run.scenario)?,
+        states: shell.node.publisher::<PlantState>(services::PLANT_STATE)?,
+        disturbances: shell
+            .node
+            .subscriber::<Disturbance>(services::DISTURBANCE, CHAIN_BUFFER)?,
+        feedbacks: shell
+            .node
+            .subscriber::<EscFeedback>(services::ESC_FEEDBACK, CHAIN_BUFFER)?,
+        progress: shell
+            .node
+            .subscriber::<RecorderProgress>(services::RECORDER_PROGRESS, CHAIN_BUFFER)?,
+        wake_disturbance: shell.node.waker(ProcessRole::Disturbance)?,
+        wake_controller: shell.node.waker(ProcessRole::Controller)?,
+    })
+}
+
+fn tick_loop(
+    shell: &Shell,
+    run: &ResolvedRun,
+    start: &RunControl,
+    built: Built,
+) -> Result<TimingSummary, ProcessError> {
+    let Built {
+        mut plant,
+        states,
+        disturbances,
+        feedbacks,
+        progress,
+        wake_disturbance,
+        wake_controller,
+    } = built;
+    let pacer = Pacer::new(start.start_monotonic_ns, TICK_PERIOD_NS);
+    let early_ns = REALTIME_TIMER_MARGIN.as_nanos() as u64;
+    let early = Pacer::new(
+        start.start_monotonic_ns.saturating_sub(early_ns),
+        TICK_PERIOD_NS,
+    );
+    let mut timing = ProcessTiming::new(run, start, ROLE);
+    let mut recorded_through: Option<u64> = None;
+    let mut disturbance = InputSlot::<Disturbance>::new(ProcessRole::Disturbance);
+    let mut feedback = InputSlot::<EscFeedback>::new(ProcessRole::EscBridge);
+    let realtime_miss_limit = REALTIME_PEER_TIMEOUT.as_nanos() as u64 / TICK_PERIOD_NS;
+
+    for tick in 0..start.ticks {
+        let release = match run.mode {
+            RunMode::Lockstep => {
+                // Backpressure: stay within the recorder's window.
+                let waiting_since = monotonic_now_ns();
+                let started = Instant::now();
+                let deadline = started + shell.input_timeout();
+                loop {
+                    while let Some(sample) = ipc::receive(&progress, "recorder progress")? {
+                        recorded_through = Some(sample.stamp.tick);
+                    }
+                    let allowed = recorded_through
+                        .map_or(RECORD_WINDOW_TICKS, |done| done + 1 + RECORD_WINDOW_TICKS);
+                    if tick < allowed {
+                        break;
+                    }
+                    if Instant::now() >= deadline {
+                        return Err(ProcessError::InputTimeout {
+                            peer: ProcessRole::Launcher,
+                            tick,
+                            waited_ms: shell.input_timeout().as_millis() as u64,
+                        });
+                    }
+                    shell.idle(started, deadline)?;
+                }
+                timing.release(tick, waiting_since)
+            }
+            RunMode::Realtime => {
+                // Sleep until shortly before the release, then spin to it:
+                // the timer's wake-up lateness (50–200 µs on a VM) lands in
+                // the spin, not in the tick.
+                early.wait_until_release(tick)?;
+                let release_ns = pacer.release_ns(tick);
+                let mut now_ns = monotonic_now_ns();
+                while now_ns < release_ns {
+                    std::hint::spin_loop();
+                    now_ns = monotonic_now_ns();
+                }
+                Release {
+                    release_ns,
+                    woke_ns: now_ns,
+                    lateness_ns: now_ns - release_ns,
+                }
+            }
+        };
+
+        let state = plant.publish();
+        ipc::send(&states, state, "plant state")?;
+        wake_disturbance.wake()?;
+        wake_controller.wake()?;
+
+        // Collect the inputs of this tick.
+        disturbance.current = None;
+        feedback.current = None;
+        let started = Instant::now();
+        let deadline = match run.mode {
+            RunMode::Lockstep => started + shell.input_timeout(),
+            RunMode::Realtime => {
+                let next_release_ns = pacer.release_ns(tick + 1);
+                started + Duration::from_nanos(next_release_ns.saturating_sub(monotonic_now_ns()))
+            }
+        };
+        loop {
+            while let Some(sample) = ipc::receive(&disturbances, "disturbance")? {
+                disturbance.offer(sample, tick)?;
+            }
+            while let Some(sample) = ipc::receive(&feedbacks, "ESC feedback")? {
+                feedback.offer(sample, tick)?;
+            }
+            if disturbance.current.is_some() && feedback.current.is_some() {
+                break;
+            }
+            if Instant::now() >= deadline {
+                break;
+            }
+            shell.idle(started, deadline)?;
+        }
+
+        let (disturbance_now, feedback_now) = match (disturbance.current, feedback.current) {
+            (Some(d), Some(f)) => {
+                disturbance.consecutive_misses = 0;
+                feedback.consecutive_misses = 0;
+                (d, f)
+            }
+            (d, f) => {
+                let missing = if d.is_none() {
+                    disturbance.peer
+                } else {
+                    feedback.peer
+                };
+                if run.mode == RunMode::Lockstep {
+                    return Err(ProcessError::InputTimeout {
+                        peer: missing,
+                        tick,
+                        waited_ms: shell.input_timeout().as_millis() as u64,
+                    });
+                }
+                // Realtime miss: integrate with what we have.
+                if d.is_none() {
+                    disturbance.consecutive_misses += 1;
+                }
+                if f.is_none() {
+                    feedback.consecutive_misses += 1;
+                }
+                for (peer, misses) in [
+                    (disturbance.peer, disturbance.consecutive_misses),
+                    (feedback.peer, feedback.consecutive_misses),
+                ] {
+                    if misses >= realtime_miss_limit {
+                        return Err(ProcessError::InputTimeout {
+                            peer,
+                            tick,
+                            waited_ms: REALTIME_PEER_TIMEOUT.as_millis() as u64,
+                        });
+                    }
+                }
+                let mut d = d.or(disturbance.held).unwrap_or_default();
+                let mut f = f.or(feedback.held).unwrap_or_else(|| EscFeedback {
+                    rotor_speed_rad_s: state.rotor_speed_rad_s,
+                    ..Default::default()
+                });
+                d.stamp = Stamp::new(tick, d.stamp.source_tick);
+                f.stamp = Stamp::new(tick, f.stamp.source_tick);
+                (d, f)
+            }
+        };
+        disturbance.held = Some(disturbance_now);
+        feedback.held = Some(feedback_now);
+        plant
+            .advance(&disturbance_now, &feedback_now)
+            .map_err(|stale| ProcessError::StaleInput {
+                peer: if stale.input == "disturbance" {
+                    ProcessRole::Disturbance
+                } else {
+                    ProcessRole::EscBridge
+                },
+                expected: stale.expected,
+                received: stale.received,
+            })?;
+        timing.record(tick, &release, monotonic_now_ns())?;
+    }
+    Ok(timing.summary())
+}

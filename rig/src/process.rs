@@ -1,0 +1,652 @@
+//! The shell shared by the four rig processes (`plant-proc`,
+//! `disturbance-proc`, `controller-proc`, `esc-bridge`) and the launcher.
+//!
+//! A process resolves its command line into a [`ResolvedRun`] (scenario,
+//! mode, configuration hash) before it touches iceoryx2, connects, reports
+//! `Ready` with its hash, waits (bounded) for the launcher's `Start` with the
+//! same hash, runs its tick loop, and reports `Done` with its timing — or
+//! `Failed` naming the peer it was waiting for, or `Stopped`.
+//!
+//! Every wait is bounded: inputs by the lockstep timeout or, in realtime,
+//! by [`REALTIME_PEER_TIMEOUT`]; the start by [`START_TIMEOUT`]. A process
+//! that waits never spins unboundedly: it may yield-poll for `spin_us`, then
+//! blocks on its inbox in slices so it can notice a `Stop`.
+
+use std::path::PathBuf;
+use std::time::{Duration, Instant};
+
+use iceoryx2::port::publisher::Publisher;
+use iceoryx2::port::subscriber::Subscriber;
+use iceoryx2::prelude::ZeroCopySend;
+use rig_ipc::ipc::{self, CHAIN_BUFFER, Inbox, IpcError, RigNode, Transport, Waker};
+use rig_ipc::realtime::{
+    self, MonitorVerdict, OverrunAction, RealtimeOptions, Release, TimingStats, TimingSummary,
+};
+use rig_msgs::{
+    BadCode, FailureKind, Health, LatencyReport, ProcessRole, ProcessState, RunCommand, RunControl,
+    RunMode, Stamp, Stamped, TimingReport, config_hash, services,
+};
+
+use crate::scenario::{ControllerChoice, Scenario, ScenarioError};
+
+/// How long a process waits for the launcher's start after reporting ready.
+pub const START_TIMEOUT: Duration = Duration::from_secs(30);
+
+/// Realtime: an input missing this long means its producer died or stalled.
+pub const REALTIME_PEER_TIMEOUT: Duration = Duration::from_millis(100);
+
+/// Realtime: consumers stop sleeping this long before a tick's release and
+/// poll until this long after it, so the plant's state reaches them without
+/// an event wake-up. A timed sleep itself wakes 50–200 µs late on a VM
+/// without SCHED_FIFO, hence the margin.
+pub const REALTIME_EARLY_WAKE: Duration = Duration::from_micros(200);
+
+/// Longest single block on the inbox, so a `Stop` is seen promptly even
+/// when no producer notifies.
+const WAIT_SLICE: Duration = Duration::from_millis(20);
+
+/// `--mode` values.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum)]
+pub enum ModeArg {
+    Lockstep,
+    Realtime,
+}
+
+impl From<ModeArg> for RunMode {
+    fn from(mode: ModeArg) -> Self {
+        match mode {
+            ModeArg::Lockstep => RunMode::Lockstep,
+            ModeArg::Realtime => RunMode::Realtime,
+        }
+    }
+}
+
+/// Command-line options common to the launcher and the four processes.
+#[derive(Clone, Debug, clap::Args)]
+pub struct RunArgs {
+    /// Scenario file (TOML).
+    pub scenario: PathBuf,
+    /// Rig instance id: processes of different ids never see each other.
+    #[arg(long, default_value = "0")]
+    pub rig_id: String,
+    /// lockstep: as fast as possible, every tick waits for all inputs;
+    /// realtime: tick k released at t0 + k·1 ms.
+    #[arg(long, value_enum, default_value = "lockstep")]
+    pub mode: ModeArg,
+    /// Attitude law override: adrc, ladrc, pid or pid-weak.
+    #[arg(long)]
+    pub controller: Option<ControllerChoice>,
+    /// Seed override.
+    #[arg(long)]
+    pub seed: Option<u64>,
+    /// Lockstep: wait this long for an input before declaring its producer
+    /// stalled, ms (1..=600000).
+    #[arg(long, default_value_t = 2000, value_parser = clap::value_parser!(u64).range(1..=600_000))]
+    pub timeout_ms: u64,
+    /// Yield-poll this long for an input before blocking on the inbox, µs
+    /// (0..=1000). Trades CPU for latency: an event wake-up costs 20–40 µs
+    /// on an idle machine, a hop found while yield-polling ~1 µs; 0 blocks
+    /// at once.
+    #[arg(long, default_value_t = 50, value_parser = clap::value_parser!(u64).range(0..=1000))]
+    pub spin_us: u64,
+    /// Realtime: request SCHED_FIFO at this priority (1..=99); refused → warning.
+    #[arg(long, value_parser = clap::value_parser!(u8).range(1..=99))]
+    pub sched_fifo: Option<u8>,
+    /// Realtime: lock all memory (mlockall); refused → warning.
+    #[arg(long)]
+    pub lock_memory: bool,
+    /// Realtime: pin to this CPU; refused → warning.
+    #[arg(long)]
+    pub cpu: Option<usize>,
+    /// Timer slack to request, ns (Linux default 50000).
+    #[arg(long)]
+    pub timer_slack_ns: Option<u64>,
+    /// Realtime overrun policy: stop the run after this many deadline misses
+    /// (after the grace window). Default: count and warn, never halt.
+    #[arg(long, value_parser = clap::value_parser!(u64).range(1..))]
+    pub halt_after_misses: Option<u64>,
+    /// Realtime: misses in the first N ticks are counted apart and never
+    /// acted on (cold caches, page faults at start-up).
+    #[arg(long, default_value_t = 100)]
+    pub grace_ticks: u64,
+}
+
+/// Everything a process needs before it connects.
+#[derive(Clone, Debug)]
+pub struct ResolvedRun {
+    pub scenario: Scenario,
+    pub mode: RunMode,
+    pub config_hash: u64,
+    pub rig_id: String,
+    pub input_timeout: Duration,
+    pub spin: Duration,
+    pub realtime: RealtimeOptions,
+    pub overrun: OverrunAction,
+    pub grace_ticks: u64,
+}
+
+/// Why a command line could not be resolved.
+#[derive(Debug, thiserror::Error)]
+pub enum ResolveError {
+    #[error(transparent)]
+    Scenario(#[from] ScenarioError),
+    #[error("{0}")]
+    RigId(String),
+    #[error("cannot serialise the resolved scenario for its hash: {0}")]
+    Hash(String),
+}
+
+impl RunArgs {
+    /// Loads and validates the scenario, applies the overrides and hashes
+    /// the result, exactly the same way in every process.
+    pub fn resolve(&self) -> Result<ResolvedRun, ResolveError> {
+        ipc::validate_rig_id(&self.rig_id).map_err(ResolveError::RigId)?;
+        let mut scenario = Scenario::load(&self.scenario)?;
+        if let Some(seed) = self.seed {
+            scenario.scenario.seed = seed;
+        }
+        if let Some(ControllerChoice(kind)) = self.controller {
+            scenario.controller.kind = kind;
+        }
+        let mode = RunMode::from(self.mode);
+        let canonical =
+            toml::to_string(&scenario).map_err(|error| ResolveError::Hash(error.to_string()))?;
+        let config_hash = config_hash(format!("{canonical}\nmode = {}\n", mode.name()).as_bytes());
+        Ok(ResolvedRun {
+            scenario,
+            mode,
+            config_hash,
+            rig_id: self.rig_id.clone(),
+            input_timeout: match mode {
+                RunMode::Lockstep => Duration::from_millis(self.timeout_ms),
+                RunMode::Realtime => REALTIME_PEER_TIMEOUT,
+            },
+            spin: Duration::from_micros(self.spin_us),
+            realtime: RealtimeOptions {
+                sched_fifo_priority: self.sched_fifo,
+                lock_memory: self.lock_memory,
+                cpu: self.cpu,
+                timer_slack_ns: self.timer_slack_ns,
+            },
+            overrun: self
+                .halt_after_misses
+                .map_or(OverrunAction::Warn, OverrunAction::HaltAfter),
+            grace_ticks: self.grace_ticks,
+        })
+    }
+
+    /// The same options as arguments for a child process.
+    pub fn to_child_args(&self) -> Vec<String> {
+        let mut args = vec![
+            self.scenario.display().to_string(),
+            "--rig-id".to_string(),
+            self.rig_id.clone(),
+            "--mode".to_string(),
+            match self.mode {
+                ModeArg::Lockstep => "lockstep",
+                ModeArg::Realtime => "realtime",
+            }
+            .to_string(),
+            "--timeout-ms".to_string(),
+            self.timeout_ms.to_string(),
+            "--spin-us".to_string(),
+            self.spin_us.to_string(),
+        ];
+        if let Some(controller) = self.controller {
+            args.extend(["--controller".to_string(), controller.to_string()]);
+        }
+        if let Some(seed) = self.seed {
+            args.extend(["--seed".to_string(), seed.to_string()]);
+        }
+        if let Some(priority) = self.sched_fifo {
+            args.extend(["--sched-fifo".to_string(), priority.to_string()]);
+        }
+        if self.lock_memory {
+            args.push("--lock-memory".to_string());
+        }
+        if let Some(cpu) = self.cpu {
+            args.extend(["--cpu".to_string(), cpu.to_string()]);
+        }
+        if let Some(slack) = self.timer_slack_ns {
+            args.extend(["--timer-slack-ns".to_string(), slack.to_string()]);
+        }
+        if let Some(misses) = self.halt_after_misses {
+            args.extend(["--halt-after-misses".to_string(), misses.to_string()]);
+        }
+        args.extend(["--grace-ticks".to_string(), self.grace_ticks.to_string()]);
+        args
+    }
+}
+
+/// Why a process stopped before finishing its ticks.
+#[derive(Debug, thiserror::Error)]
+pub enum ProcessError {
+    #[error(transparent)]
+    Ipc(#[from] IpcError),
+    #[error("no input from {peer} for tick {tick} within {waited_ms} ms ({peer} dead or stalled)", peer = peer.name())]
+    InputTimeout {
+        peer: ProcessRole,
+        tick: u64,
+        waited_ms: u64,
+    },
+    #[error("input from {peer} stamped tick {received}, expected tick {expected}", peer = peer.name())]
+    StaleInput {
+        peer: ProcessRole,
+        expected: u64,
+        received: u64,
+    },
+    #[error(
+        "launcher runs configuration {launcher:016x}, this process resolved {ours:016x}: same scenario, seed, controller and mode required"
+    )]
+    ConfigMismatch { launcher: u64, ours: u64 },
+    #[error("no start from the launcher within {} s", START_TIMEOUT.as_secs())]
+    StartTimeout,
+    #[error("malformed message from a peer: {0}")]
+    BadPeer(#[from] BadCode),
+    #[error("{misses} deadline misses by tick {tick} (overrun policy: halt)")]
+    DeadlineMisses { tick: u64, misses: u64 },
+    #[error(transparent)]
+    Clock(#[from] realtime::RealtimeError),
+    #[error("the scenario cannot be built: {0}")]
+    Build(#[from] rig_msgs::InvalidField),
+    #[error("stopped by the launcher")]
+    Stopped,
+}
+
+impl ProcessError {
+    fn failure(&self) -> (FailureKind, u32, u64) {
+        match self {
+            Self::InputTimeout { peer, tick, .. } => {
+                (FailureKind::InputTimeout, peer.code(), *tick)
+            }
+            Self::StaleInput { peer, expected, .. } => {
+                (FailureKind::StaleInput, peer.code(), *expected)
+            }
+            Self::ConfigMismatch { .. } => (FailureKind::ConfigMismatch, 0, 0),
+            Self::DeadlineMisses { tick, .. } => (FailureKind::DeadlineMisses, 0, *tick),
+            _ => (FailureKind::Transport, 0, 0),
+        }
+    }
+}
+
+fn latency_report(summary: &rig_ipc::realtime::LatencySummary) -> LatencyReport {
+    LatencyReport {
+        p50_us: summary.p50_us,
+        p99_us: summary.p99_us,
+        p999_us: summary.p999_us,
+        max_us: summary.max_us,
+        mean_us: summary.mean_us,
+    }
+}
+
+/// Wire form of a timing summary.
+pub fn timing_report(summary: &TimingSummary) -> TimingReport {
+    TimingReport {
+        ticks: summary.ticks,
+        misses: summary.misses,
+        grace_misses: summary.grace_misses,
+        lateness: latency_report(&summary.lateness),
+        execution: latency_report(&summary.execution),
+    }
+}
+
+/// A connected process.
+pub struct Shell {
+    pub role: ProcessRole,
+    pub node: RigNode,
+    pub inbox: Inbox,
+    control: Subscriber<Transport, RunControl, ()>,
+    health: Publisher<Transport, Health, ()>,
+    launcher: Waker,
+    config_hash: u64,
+    input_timeout: Duration,
+    spin: Duration,
+    mode: RunMode,
+    /// Realtime: CLOCK_MONOTONIC release of tick 0 (set by the start message).
+    start_ns: std::cell::Cell<u64>,
+}
+
+impl Shell {
+    /// Connects `role` to its rig (the caller reports `Ready` once its own
+    /// ports and models are built).
+    pub fn connect(role: ProcessRole, run: &ResolvedRun) -> Result<Self, IpcError> {
+        let node = RigNode::new(&run.rig_id, role)?;
+        let shell = Self {
+            role,
+            inbox: node.inbox(role)?,
+            control: node.subscriber::<RunControl>(services::RUN_CONTROL, CHAIN_BUFFER)?,
+            health: node.publisher::<Health>(services::HEALTH)?,
+            launcher: node.waker(ProcessRole::Launcher)?,
+            node,
+            config_hash: run.config_hash,
+            input_timeout: run.input_timeout,
+            spin: run.spin,
+            mode: run.mode,
+            start_ns: std::cell::Cell::new(0),
+        };
+        Ok(shell)
+    }
+
+    /// Publishes this process's health and wakes the launcher.
+    pub fn report(
+        &self,
+        state: ProcessState,
+        tick: u64,
+        error: Option<&ProcessError>,
+        timing: TimingReport,
+    ) -> Result<(), IpcError> {
+        let (failure, peer, failed_tick) =
+            error.map_or((FailureKind::None, 0, 0), ProcessError::failure);
+        let health = Health {
+            stamp: Stamp::new(tick, tick),
+            process: self.role.code(),
+            state: state as u32,
+            pid: std::process::id(),
+            failure: failure as u32,
+            failed_tick,
+            peer,
+            _pad: 0,
+            config_hash: self.config_hash,
+            timing,
+        };
+        ipc::send(&self.health, health, "health")?;
+        self.launcher.wake()
+    }
+
+    /// Waits for `Start` (bounded); refuses a launcher with another hash.
+    pub fn await_start(&self) -> Result<RunControl, ProcessError> {
+        let deadline = Instant::now() + START_TIMEOUT;
+        loop {
+            if let Some(control) = ipc::receive(&self.control, "run control")? {
+                match RunCommand::from_code(control.command)? {
+                    RunCommand::Start if control.config_hash != self.config_hash => {
+                        return Err(ProcessError::ConfigMismatch {
+                            launcher: control.config_hash,
+                            ours: self.config_hash,
+                        });
+                    }
+                    RunCommand::Start => {
+                        self.start_ns.set(control.start_monotonic_ns);
+                        return Ok(control);
+                    }
+                    RunCommand::Stop => return Err(ProcessError::Stopped),
+                }
+            }
+            let now = Instant::now();
+            if now >= deadline {
+                return Err(ProcessError::StartTimeout);
+            }
+            self.inbox.wait((deadline - now).min(WAIT_SLICE))?;
+        }
+    }
+
+    /// Returns `Err(Stopped)` if the launcher asked to stop.
+    pub fn check_stop(&self) -> Result<(), ProcessError> {
+        while let Some(control) = ipc::receive(&self.control, "run control")? {
+            if RunCommand::from_code(control.command)? == RunCommand::Stop {
+                return Err(ProcessError::Stopped);
+            }
+        }
+        Ok(())
+    }
+
+    /// Blocks until something may have arrived or `until` passes: yield-polls
+    /// during the spin budget (measured from `started`), then sleeps on the
+    /// inbox in slices. Also watches for `Stop`.
+    pub fn idle(&self, started: Instant, until: Instant) -> Result<(), ProcessError> {
+        let now = Instant::now();
+        if now.duration_since(started) < self.spin {
+            std::thread::yield_now();
+            return Ok(());
+        }
+        self.check_stop()?;
+        if now < until {
+            self.inbox.wait((until - now).min(WAIT_SLICE))?;
+        }
+        Ok(())
+    }
+
+    /// Realtime variant of [`Self::idle`] for an input of tick `tick`: it
+    /// cannot come before the tick's release, so sleep on the inbox until
+    /// shortly before it, then yield-poll for the spin budget (an event
+    /// wake-up costs tens of µs, a poll ~1 µs), then sleep again.
+    fn idle_realtime(&self, tick: u64, until: Instant) -> Result<(), ProcessError> {
+        let release_ns = self.start_ns.get() + tick * rig_msgs::TICK_PERIOD_NS;
+        let now_ns = realtime::monotonic_now_ns();
+        let spin_ns = self.spin.as_nanos() as u64;
+        let wake_ns = release_ns.saturating_sub(REALTIME_EARLY_WAKE.as_nanos() as u64);
+        if now_ns < wake_ns {
+            // Nothing can arrive before the release, so sleep on the clock
+            // (µs precision) rather than on the inbox, whose timed wait has
+            // millisecond granularity. At most one tick, so a stop is still
+            // seen promptly.
+            self.check_stop()?;
+            realtime::Pacer::new(wake_ns.min(now_ns + WAIT_SLICE.as_nanos() as u64), 1)
+                .wait_until_release(0)?;
+            return Ok(());
+        }
+        if now_ns < release_ns + spin_ns.max(REALTIME_EARLY_WAKE.as_nanos() as u64) {
+            std::thread::yield_now();
+            return Ok(());
+        }
+        self.check_stop()?;
+        let now = Instant::now();
+        if now < until {
+            self.inbox.wait((until - now).min(WAIT_SLICE))?;
+        }
+        Ok(())
+    }
+
+    pub fn input_timeout(&self) -> Duration {
+        self.input_timeout
+    }
+
+    /// Waits for the sample of tick `tick` from `peer` (bounded by the input
+    /// timeout). Older samples are skipped.
+    ///
+    /// Lockstep: only tick `tick` is accepted; a newer one means the chain
+    /// broke. Realtime: the chain does not wait for a slow consumer, so after
+    /// a stall the queue may hold later ticks (or have dropped the wanted one):
+    /// the newest sample at or after `tick` is returned and the caller skips
+    /// ahead to its tick, counting the skipped ticks as misses.
+    pub fn await_input<T: core::fmt::Debug + ZeroCopySend + Copy + Stamped + 'static>(
+        &self,
+        subscriber: &Subscriber<Transport, T, ()>,
+        tick: u64,
+        peer: ProcessRole,
+    ) -> Result<T, ProcessError> {
+        let started = Instant::now();
+        let deadline = started + self.input_timeout;
+        let mut newest: Option<T> = None;
+        loop {
+            while let Some(sample) = ipc::receive(subscriber, peer.name())? {
+                let received = sample.stamp().tick;
+                if received < tick {
+                    continue;
+                }
+                if received > tick && self.mode == RunMode::Lockstep {
+                    return Err(ProcessError::StaleInput {
+                        peer,
+                        expected: tick,
+                        received,
+                    });
+                }
+                newest = Some(sample);
+            }
+            if let Some(sample) = newest {
+                return Ok(sample);
+            }
+            if Instant::now() >= deadline {
+                return Err(ProcessError::InputTimeout {
+                    peer,
+                    tick,
+                    waited_ms: self.input_timeout.as_millis() as u64,
+                });
+            }
+            match self.mode {
+                RunMode::Lockstep => self.idle(started, deadline)?,
+                RunMode::Realtime => self.idle_realtime(tick, deadline)?,
+            }
+        }
+    }
+}
+
+/// Per-process timing of the tick loop.
+///
+/// Release of tick k: realtime, the absolute release t0 + k·1 ms; lockstep,
+/// the moment the process started waiting for tick k's input (so "lateness"
+/// is the time spent blocked on the chain). Execution: from having the input
+/// to having sent the output. Deadline misses exist only in realtime.
+pub struct ProcessTiming {
+    role: ProcessRole,
+    mode: RunMode,
+    start_ns: u64,
+    stats: TimingStats,
+}
+
+impl ProcessTiming {
+    pub fn new(run: &ResolvedRun, start: &RunControl, role: ProcessRole) -> Self {
+        Self {
+            role,
+            mode: run.mode,
+            start_ns: start.start_monotonic_ns,
+            stats: TimingStats::new(run.overrun, run.grace_ticks),
+        }
+    }
+
+    /// The release of `tick`, observed now (the input has just arrived).
+    pub fn release(&self, tick: u64, waiting_since_ns: u64) -> Release {
+        let woke_ns = realtime::monotonic_now_ns();
+        let release_ns = match self.mode {
+            RunMode::Lockstep => waiting_since_ns,
+            RunMode::Realtime => self.start_ns + tick * rig_msgs::TICK_PERIOD_NS,
+        };
+        Release {
+            release_ns,
+            woke_ns,
+            lateness_ns: woke_ns.saturating_sub(release_ns),
+        }
+    }
+
+    /// Records a finished tick and applies the overrun policy.
+    pub fn record(
+        &mut self,
+        tick: u64,
+        release: &Release,
+        done_ns: u64,
+    ) -> Result<(), ProcessError> {
+        let period_ns = match self.mode {
+            // No deadlines in lockstep.
+            RunMode::Lockstep => u64::MAX / 2,
+            RunMode::Realtime => rig_msgs::TICK_PERIOD_NS,
+        };
+        match self.stats.record_tick(tick, release, done_ns, period_ns) {
+            MonitorVerdict::Ok => Ok(()),
+            MonitorVerdict::Warn { tick, misses } => {
+                eprintln!(
+                    "{}: warning: deadline missed at tick {tick} ({misses} misses so far)",
+                    self.role.name()
+                );
+                Ok(())
+            }
+            MonitorVerdict::Halt { tick, misses } => {
+                Err(ProcessError::DeadlineMisses { tick, misses })
+            }
+        }
+    }
+
+    /// Ticks `from..to` were skipped (realtime catch-up): each is a miss.
+    pub fn skipped(&mut self, from: u64, to: u64) -> Result<(), ProcessError> {
+        for tick in from..to {
+            if let MonitorVerdict::Halt { tick, misses } = self.stats.deadline.record(tick, true) {
+                return Err(ProcessError::DeadlineMisses { tick, misses });
+            }
+        }
+        Ok(())
+    }
+
+    pub fn summary(&self) -> TimingSummary {
+        self.stats.summary()
+    }
+}
+
+/// Exit codes of the process binaries.
+pub mod exit {
+    /// Every tick done.
+    pub const DONE: u8 = 0;
+    /// A runtime failure (peer timeout, stale input, transport).
+    pub const FAILED: u8 = 1;
+    /// Bad command line or scenario.
+    pub const BAD_INPUT: u8 = 2;
+    /// Stopped by the launcher.
+    pub const STOPPED: u8 = 5;
+}
+
+/// Runs a process: resolve, connect, build everything (`setup`: models and
+/// ports, before reporting ready, so the first tick pays for nothing), wait
+/// for start, run `tick_loop` with what `setup` built, report.
+pub fn run_process<Built>(
+    role: ProcessRole,
+    args: &RunArgs,
+    setup: impl FnOnce(&Shell, &ResolvedRun) -> Result<Built, ProcessError>,
+    tick_loop: impl FnOnce(
+        &Shell,
+        &ResolvedRun,
+        &RunControl,
+        Built,
+    ) -> Result<TimingSummary, ProcessError>,
+) -> std::process::ExitCode {
+    use std::process::ExitCode;
+    let run = match args.resolve() {
+        Ok(run) => run,
+        Err(error) => {
+            eprintln!("{}: error: {error}", role.name());
+            return ExitCode::from(exit::BAD_INPUT);
+        }
+    };
+    for warning in realtime::apply(&run.realtime) {
+        eprintln!("{}: warning: {warning}", role.name());
+    }
+    let shell = match Shell::connect(role, &run) {
+        Ok(shell) => shell,
+        Err(error) => {
+            eprintln!("{}: error: {error}", role.name());
+            return ExitCode::from(exit::FAILED);
+        }
+    };
+    let outcome = setup(&shell, &run).and_then(|built| {
+        shell.report(ProcessState::Ready, 0, None, TimingReport::default())?;
+        let start = shell.await_start()?;
+        tick_loop(&shell, &run, &start, built)
+    });
+    let (state, code, timing, error) = match outcome {
+        Ok(summary) => (
+            ProcessState::Done,
+            exit::DONE,
+            timing_report(&summary),
+            None,
+        ),
+        Err(ProcessError::Stopped) => (
+            ProcessState::Stopped,
+            exit::STOPPED,
+            TimingReport::default(),
+            None,
+        ),
+        Err(error) => (
+            ProcessState::Failed,
+            exit::FAILED,
+            TimingReport::default(),
+            Some(error),
+        ),
+    };
+    if let Some(error) = &error {
+        eprintln!("{}: error: {error}", role.name());
+    }
+    if let Err(report_error) = shell.report(state, timing.ticks, error.as_ref(), timing) {
+        eprintln!(
+            "{}: error: cannot report to the launcher: {report_error}",
+            role.name()
+        );
+    }
+    ExitCode::from(code)
+}
