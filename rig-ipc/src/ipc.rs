@@ -15,7 +15,7 @@
 use core::time::Duration;
 
 use iceoryx2::node::NodeState;
-use iceoryx2::port::listener::Listener;
+use iceoryx2::port::listener::{Listener, ListenerWaitError};
 use iceoryx2::port::notifier::Notifier;
 use iceoryx2::port::publisher::Publisher;
 use iceoryx2::port::subscriber::Subscriber;
@@ -232,11 +232,14 @@ impl Inbox {
     /// pending notification (they coalesce; they are only a wake-up, the
     /// data is always read from the subscribers). Returns whether any
     /// notification had arrived.
+    /// A signal (Ctrl-C) that interrupts the wait is a wake-up too: the
+    /// caller checks its own stop conditions.
     pub fn wait(&self, timeout: Duration) -> Result<bool, IpcError> {
-        let woken = self
-            .listener
-            .timed_wait(|_| {}, timeout)
-            .map_err(|error| IpcError::new("wait on inbox", error))?;
+        let woken = match self.listener.timed_wait(|_| {}, timeout) {
+            Ok(count) => count,
+            Err(ListenerWaitError::InterruptSignal) => return Ok(false),
+            Err(error) => return Err(IpcError::new("wait on inbox", error)),
+        };
         let drained = self
             .listener
             .try_wait(|_| {})

@@ -3,5 +3,6 @@
 //! pacing and timing statistics ([`realtime`]). The cores (plant,
 //! disturbance, controller, ESC) never see any of this.
 
+pub mod alloc;
 pub mod ipc;
 pub mod realtime;

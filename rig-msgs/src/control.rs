@@ -269,6 +269,12 @@ pub struct TimingReport {
     pub misses: u64,
     /// Misses inside the grace window (counted, never acted on).
     pub grace_misses: u64,
+    /// First tick that missed its deadline (grace window included);
+    /// `u64::MAX` when none did. Telemetry before it equals lockstep's.
+    pub first_miss_tick: u64,
+    /// Heap allocations the process made in its tick loop after the
+    /// warm-up ticks (steady state).
+    pub loop_allocations: u64,
     /// Wake-up time minus the tick's release time.
     pub lateness: LatencyReport,
     /// Work time from wake-up to output sent.
@@ -278,7 +284,7 @@ pub struct TimingReport {
 /// Process → launcher: lifecycle and, at the end, timing.
 #[repr(C)]
 #[derive(Clone, Copy, Debug, Default, PartialEq, ZeroCopySend)]
-#[type_name("rig_msgs::Health.v1")]
+#[type_name("rig_msgs::Health.v2")]
 pub struct Health {
     /// `tick` = the last tick this process completed.
     pub stamp: Stamp,
@@ -326,8 +332,8 @@ pub fn config_hash(bytes: &[u8]) -> u64 {
 
 const _: () = assert!(size_of::<RunControl>() == 24 + 8 + 8 * 3);
 const _: () = assert!(size_of::<LatencyReport>() == 40);
-const _: () = assert!(size_of::<TimingReport>() == 24 + 80);
-const _: () = assert!(size_of::<Health>() == 24 + 16 + 8 + 8 + 8 + 104);
+const _: () = assert!(size_of::<TimingReport>() == 40 + 80);
+const _: () = assert!(size_of::<Health>() == 24 + 16 + 8 + 8 + 8 + 120);
 const _: () = assert!(size_of::<RecorderProgress>() == 24);
 
 #[cfg(test)]

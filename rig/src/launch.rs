@@ -204,6 +204,10 @@ pub struct ProcessTimingJson {
     pub ticks: u64,
     pub misses: u64,
     pub grace_misses: u64,
+    /// First tick that missed its deadline (null: none).
+    pub first_miss_tick: Option<u64>,
+    /// Heap allocations inside the process's tick loop (contract: 0).
+    pub loop_allocations: u64,
     /// Realtime: wake-up minus release; lockstep: time blocked on the chain.
     pub lateness: LatencyJson,
     /// From input received to output sent.
@@ -731,6 +735,9 @@ fn supervise(
                     ticks: report.ticks,
                     misses: report.misses,
                     grace_misses: report.grace_misses,
+                    first_miss_tick: (report.first_miss_tick != u64::MAX)
+                        .then_some(report.first_miss_tick),
+                    loop_allocations: report.loop_allocations,
                     lateness: latency_json(&report.lateness),
                     execution: latency_json(&report.execution),
                 }

@@ -280,11 +280,17 @@ fn latency_report(summary: &rig_ipc::realtime::LatencySummary) -> LatencyReport 
 }
 
 /// Wire form of a timing summary.
-pub fn timing_report(summary: &TimingSummary) -> TimingReport {
+pub fn timing_report(
+    summary: &TimingSummary,
+    first_miss_tick: Option<u64>,
+    loop_allocations: u64,
+) -> TimingReport {
     TimingReport {
+        loop_allocations,
         ticks: summary.ticks,
         misses: summary.misses,
         grace_misses: summary.grace_misses,
+        first_miss_tick: first_miss_tick.unwrap_or(u64::MAX),
         lateness: latency_report(&summary.lateness),
         execution: latency_report(&summary.execution),
     }
@@ -502,7 +508,14 @@ pub struct ProcessTiming {
     mode: RunMode,
     start_ns: u64,
     stats: TimingStats,
+    first_miss_tick: Option<u64>,
+    /// Process allocation count at tick [`ALLOCATION_WARMUP_TICKS`] (steady
+    /// state begins there: connections made, caches warm).
+    allocations_at_warmup: Option<u64>,
 }
+
+/// Allocations are counted from this tick on.
+pub const ALLOCATION_WARMUP_TICKS: u64 = 100;
 
 impl ProcessTiming {
     pub fn new(run: &ResolvedRun, start: &RunControl, role: ProcessRole) -> Self {
@@ -511,6 +524,8 @@ impl ProcessTiming {
             mode: run.mode,
             start_ns: start.start_monotonic_ns,
             stats: TimingStats::new(run.overrun, run.grace_ticks),
+            first_miss_tick: None,
+            allocations_at_warmup: None,
         }
     }
 
@@ -535,11 +550,17 @@ impl ProcessTiming {
         release: &Release,
         done_ns: u64,
     ) -> Result<(), ProcessError> {
+        if self.allocations_at_warmup.is_none() && tick + 1 >= ALLOCATION_WARMUP_TICKS {
+            self.allocations_at_warmup = Some(rig_ipc::alloc::allocations());
+        }
         let period_ns = match self.mode {
             // No deadlines in lockstep.
             RunMode::Lockstep => u64::MAX / 2,
             RunMode::Realtime => rig_msgs::TICK_PERIOD_NS,
         };
+        if done_ns > release.release_ns.saturating_add(period_ns) {
+            self.first_miss_tick.get_or_insert(tick);
+        }
         match self.stats.record_tick(tick, release, done_ns, period_ns) {
             MonitorVerdict::Ok => Ok(()),
             MonitorVerdict::Warn { tick, misses } => {
@@ -557,6 +578,9 @@ impl ProcessTiming {
 
     /// Ticks `from..to` were skipped (realtime catch-up): each is a miss.
     pub fn skipped(&mut self, from: u64, to: u64) -> Result<(), ProcessError> {
+        if from < to {
+            self.first_miss_tick.get_or_insert(from);
+        }
         for tick in from..to {
             if let MonitorVerdict::Halt { tick, misses } = self.stats.deadline.record(tick, true) {
                 return Err(ProcessError::DeadlineMisses { tick, misses });
@@ -565,8 +589,14 @@ impl ProcessTiming {
         Ok(())
     }
 
-    pub fn summary(&self) -> TimingSummary {
-        self.stats.summary()
+    /// The wire report of the run so far, including the allocations made in
+    /// steady state, i.e. after tick [`ALLOCATION_WARMUP_TICKS`] (call it
+    /// right after the loop, before anything else allocates).
+    pub fn report(&self) -> TimingReport {
+        let allocations = self
+            .allocations_at_warmup
+            .map_or(0, |at_warmup| rig_ipc::alloc::allocations() - at_warmup);
+        timing_report(&self.stats.summary(), self.first_miss_tick, allocations)
     }
 }
 
@@ -594,7 +624,7 @@ pub fn run_process<Built>(
         &ResolvedRun,
         &RunControl,
         Built,
-    ) -> Result<TimingSummary, ProcessError>,
+    ) -> Result<TimingReport, ProcessError>,
 ) -> std::process::ExitCode {
     use std::process::ExitCode;
     let run = match args.resolve() {
@@ -620,12 +650,7 @@ pub fn run_process<Built>(
         tick_loop(&shell, &run, &start, built)
     });
     let (state, code, timing, error) = match outcome {
-        Ok(summary) => (
-            ProcessState::Done,
-            exit::DONE,
-            timing_report(&summary),
-            None,
-        ),
+        Ok(report) => (ProcessState::Done, exit::DONE, report, None),
         Err(ProcessError::Stopped) => (
             ProcessState::Stopped,
             exit::STOPPED,
@@ -649,4 +674,75 @@ pub fn run_process<Built>(
         );
     }
     ExitCode::from(code)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use clap::Parser;
+
+    #[derive(Parser)]
+    struct Cli {
+        #[command(flatten)]
+        run: RunArgs,
+    }
+
+    fn hash(args: &[&str]) -> u64 {
+        let scenario = concat!(env!("CARGO_MANIFEST_DIR"), "/../scenarios/hover-pulse.toml");
+        let mut argv = vec!["process", scenario];
+        argv.extend_from_slice(args);
+        Cli::parse_from(argv).run.resolve().unwrap().config_hash
+    }
+
+    #[test]
+    fn config_hash_tells_runs_apart() {
+        let base = hash(&[]);
+        assert_eq!(
+            base,
+            hash(&["--rig-id", "other"]),
+            "the rig id is not part of the run"
+        );
+        assert_eq!(
+            base,
+            hash(&["--spin-us", "0"]),
+            "pacing knobs are not part of the run"
+        );
+        assert_ne!(base, hash(&["--seed", "7"]));
+        assert_ne!(base, hash(&["--controller", "pid"]));
+        assert_ne!(base, hash(&["--mode", "realtime"]));
+    }
+
+    #[test]
+    fn child_arguments_resolve_to_the_same_run() {
+        let scenario = concat!(env!("CARGO_MANIFEST_DIR"), "/../scenarios/hover-pulse.toml");
+        let parent = Cli::parse_from([
+            "rig",
+            scenario,
+            "--controller",
+            "pid-weak",
+            "--seed",
+            "3",
+            "--mode",
+            "realtime",
+        ])
+        .run;
+        let mut argv = vec!["process".to_string()];
+        argv.extend(parent.to_child_args());
+        let child = Cli::parse_from(argv).run;
+        assert_eq!(
+            parent.resolve().unwrap().config_hash,
+            child.resolve().unwrap().config_hash
+        );
+        assert_eq!(child.grace_ticks, parent.grace_ticks);
+    }
+
+    #[test]
+    fn a_bad_rig_id_is_rejected_before_anything_starts() {
+        let scenario = concat!(env!("CARGO_MANIFEST_DIR"), "/../scenarios/hover-pulse.toml");
+        let error = Cli::parse_from(["rig", scenario, "--rig-id", "A/B"])
+            .run
+            .resolve()
+            .unwrap_err();
+        assert!(error.to_string().contains("a-z"), "{error}");
+    }
 }

@@ -42,3 +42,62 @@ pub fn scratch_dir(test: &str) -> PathBuf {
     std::fs::create_dir_all(&dir).expect("create scratch dir");
     dir
 }
+
+/// A rig id unique to this test process and test, so parallel tests and
+/// earlier runs never share iceoryx2 resources.
+pub fn unique_rig_id(test: &str) -> String {
+    format!("t{}_{test}", std::process::id())
+}
+
+/// Removes what a rig id leaves in `/dev/shm` and iceoryx2's root folder
+/// after all its processes have exited (the 16-byte global management
+/// segment persists by design; dead-node leftovers after kills).
+pub fn remove_rig_files(rig_id: &str) {
+    let prefix = format!("rig_{rig_id}_");
+    let mut folders = vec![PathBuf::from("/dev/shm")];
+    let root = std::env::temp_dir().join("iceoryx2");
+    folders.push(root.join("nodes"));
+    folders.push(root.join("services"));
+    for folder in folders {
+        let Ok(entries) = std::fs::read_dir(&folder) else {
+            continue;
+        };
+        for entry in entries.flatten() {
+            if entry.file_name().to_string_lossy().starts_with(&prefix) {
+                let path = entry.path();
+                let _ = std::fs::remove_file(&path).or_else(|_| std::fs::remove_dir_all(&path));
+            }
+        }
+    }
+}
+
+/// PIDs of running processes whose command line starts with the rig binary
+/// `binary` (e.g. `controller-proc`) and contains `--rig-id <rig_id>`.
+pub fn pids_of(binary: &str, rig_id: &str) -> Vec<i32> {
+    let mut pids = Vec::new();
+    let Ok(entries) = std::fs::read_dir("/proc") else {
+        return pids;
+    };
+    for entry in entries.flatten() {
+        let Ok(pid) = entry.file_name().to_string_lossy().parse::<i32>() else {
+            continue;
+        };
+        let Ok(cmdline) = std::fs::read(entry.path().join("cmdline")) else {
+            continue;
+        };
+        let args: Vec<String> = cmdline
+            .split(|byte| *byte == 0)
+            .map(|arg| String::from_utf8_lossy(arg).into_owned())
+            .collect();
+        let is_binary = args
+            .first()
+            .is_some_and(|program| program.ends_with(&format!("/{binary}")));
+        let has_id = args
+            .windows(2)
+            .any(|pair| pair[0] == "--rig-id" && pair[1] == rig_id);
+        if is_binary && has_id {
+            pids.push(pid);
+        }
+    }
+    pids
+}

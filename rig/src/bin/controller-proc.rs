@@ -10,6 +10,10 @@ use rig_ipc::ipc::{self, CHAIN_BUFFER};
 use rig_ipc::realtime::monotonic_now_ns;
 use rig_msgs::{MotorCommand, PlantState, ProcessRole, services};
 
+// Counts every allocation so the run reports its tick loop's (zero).
+#[global_allocator]
+static ALLOCATOR: rig_ipc::alloc::CountingAllocator = rig_ipc::alloc::CountingAllocator;
+
 #[derive(Parser)]
 #[command(
     name = "controller-proc",
@@ -54,7 +58,7 @@ fn main() -> std::process::ExitCode {
                 timing.record(tick, &release, monotonic_now_ns())?;
                 tick += 1;
             }
-            Ok(timing.summary())
+            Ok(timing.report())
         },
     )
 }

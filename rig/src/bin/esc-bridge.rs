@@ -19,6 +19,10 @@ enum EscBackend {
     Sim,
 }
 
+// Counts every allocation so the run reports its tick loop's (zero).
+#[global_allocator]
+static ALLOCATOR: rig_ipc::alloc::CountingAllocator = rig_ipc::alloc::CountingAllocator;
+
 #[derive(Parser)]
 #[command(name = "esc-bridge", version, about = "quadrig ESC bridge process")]
 struct Args {
@@ -71,7 +75,7 @@ fn main() -> std::process::ExitCode {
                 timing.record(tick, &release, monotonic_now_ns())?;
                 tick += 1;
             }
-            Ok(timing.summary())
+            Ok(timing.report())
         },
     )
 }

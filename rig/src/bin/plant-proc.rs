@@ -23,17 +23,20 @@ use rig::process::{
 use rig::sim::build_plant;
 use rig_ipc::ipc::{self, CHAIN_BUFFER, RECORD_WINDOW_TICKS};
 use rig_ipc::ipc::{Transport, Waker};
-use rig_ipc::realtime::TimingSummary;
 use rig_ipc::realtime::{Pacer, Release, monotonic_now_ns};
-use rig_msgs::RunControl;
 use rig_msgs::{
     Disturbance, EscFeedback, PlantState, ProcessRole, RecorderProgress, RunMode, Stamp, Stamped,
     TICK_PERIOD_NS, services,
 };
+use rig_msgs::{RunControl, TimingReport};
 
 /// Realtime: the plant's timer fires this long before each release and the
 /// rest is spun, so timer wake-up lateness does not delay the tick.
 const REALTIME_TIMER_MARGIN: Duration = Duration::from_micros(200);
+
+// Counts every allocation so the run reports its tick loop's (zero).
+#[global_allocator]
+static ALLOCATOR: rig_ipc::alloc::CountingAllocator = rig_ipc::alloc::CountingAllocator;
 
 #[derive(Parser)]
 #[command(
@@ -122,7 +125,7 @@ fn tick_loop(
     run: &ResolvedRun,
     start: &RunControl,
     built: Built,
-) -> Result<TimingSummary, ProcessError> {
+) -> Result<TimingReport, ProcessError> {
     let Built {
         mut plant,
         states,
@@ -285,5 +288,5 @@ fn tick_loop(
             })?;
         timing.record(tick, &release, monotonic_now_ns())?;
     }
-    Ok(timing.summary())
+    Ok(timing.report())
 }

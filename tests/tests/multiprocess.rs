@@ -1,0 +1,422 @@
+//! The four-process rig (`rig run`) against its contract: lockstep output
+//! byte-identical to the in-process loop, realtime identical up to its first
+//! deadline miss, every failure bounded and diagnosed to the right process,
+//! rigs with different ids independent, nothing left running.
+//!
+//! Each test uses its own rig id (own iceoryx2 prefix) and removes its files.
+
+use std::path::{Path, PathBuf};
+use std::process::{Child, Command, Output, Stdio};
+use std::time::{Duration, Instant};
+
+use rig_tests::{pids_of, remove_rig_files, rig_binary, scenario_path, scratch_dir, unique_rig_id};
+
+const PROCESSES: [&str; 4] = [
+    "plant-proc",
+    "disturbance-proc",
+    "controller-proc",
+    "esc-bridge",
+];
+
+/// The rigs of these tests run one at a time: each is four busy processes on
+/// a 2-core machine, and the fault tests bound how long detection may take.
+static SERIAL: std::sync::Mutex<()> = std::sync::Mutex::new(());
+
+fn serial() -> std::sync::MutexGuard<'static, ()> {
+    SERIAL
+        .lock()
+        .unwrap_or_else(std::sync::PoisonError::into_inner)
+}
+
+fn rig(args: &[&str]) -> Output {
+    Command::new(rig_binary())
+        .args(args)
+        .output()
+        .expect("run rig")
+}
+
+fn sim(scenario: &Path, out: &Path) -> Vec<u8> {
+    let output = rig(&[
+        "sim",
+        scenario.to_str().unwrap(),
+        "--out",
+        out.to_str().unwrap(),
+    ]);
+    assert!(
+        output.status.success(),
+        "{}",
+        String::from_utf8_lossy(&output.stderr)
+    );
+    std::fs::read(out.join("telemetry.csv")).unwrap()
+}
+
+fn run(scenario: &Path, out: &Path, rig_id: &str, extra: &[&str]) -> Output {
+    let mut args = vec![
+        "run",
+        scenario.to_str().unwrap(),
+        "--out",
+        out.to_str().unwrap(),
+        "--rig-id",
+        rig_id,
+    ];
+    args.extend_from_slice(extra);
+    rig(&args)
+}
+
+fn assert_success(output: &Output) {
+    assert!(
+        output.status.success(),
+        "rig run failed ({:?}): {}",
+        output.status,
+        String::from_utf8_lossy(&output.stderr)
+    );
+}
+
+fn timing(out: &Path) -> serde_json::Value {
+    serde_json::from_str(&std::fs::read_to_string(out.join("timing.json")).unwrap()).unwrap()
+}
+
+fn assert_nothing_left(rig_id: &str) {
+    for process in PROCESSES {
+        let left = pids_of(process, rig_id);
+        assert!(
+            left.is_empty(),
+            "{process} still running after the launcher exited: {left:?}"
+        );
+    }
+}
+
+#[test]
+fn issue_3_lockstep_is_byte_identical_to_in_process_on_three_scenarios() {
+    let _serial = serial();
+    // hover-waves: random disturbances and sensor noise; ship-deck: deck
+    // relay, contact and landing; hover-pulse: the paper's case.
+    let rig_id = unique_rig_id("lockstep");
+    let dir = scratch_dir("lockstep");
+    for name in ["hover-pulse", "hover-waves", "ship-deck"] {
+        let scenario = scenario_path(name);
+        let expected = sim(&scenario, &dir.join(format!("{name}-sim")));
+        let out = dir.join(format!("{name}-run"));
+        let output = run(&scenario, &out, &rig_id, &["--mode", "lockstep"]);
+        assert_success(&output);
+        let telemetry = std::fs::read(out.join("telemetry.csv")).unwrap();
+        assert!(
+            telemetry == expected,
+            "{name}: lockstep telemetry differs from rig sim"
+        );
+        let metrics_sim =
+            std::fs::read_to_string(dir.join(format!("{name}-sim/metrics.json"))).unwrap();
+        let metrics_run = std::fs::read_to_string(out.join("metrics.json")).unwrap();
+        assert_eq!(metrics_sim, metrics_run, "{name}: metrics differ");
+        // Every process ran every tick, and the rig's own code allocated
+        // nothing in steady state: the only allocation per tick is the one
+        // iceoryx2 0.10 makes per published sample (each process publishes
+        // exactly one message per tick; see rig-ipc/tests/transport_alloc.rs).
+        let timing = timing(&out);
+        let ticks = timing["ticks"].as_u64().unwrap();
+        for process in timing["processes"].as_array().unwrap() {
+            assert_eq!(process["ticks"].as_u64(), Some(ticks), "{process}");
+            assert_eq!(
+                process["loop_allocations"].as_u64(),
+                Some(ticks - 100),
+                "{process}"
+            );
+        }
+    }
+    assert_nothing_left(&rig_id);
+    remove_rig_files(&rig_id);
+    let _ = std::fs::remove_dir_all(dir);
+}
+
+#[test]
+fn two_lockstep_runs_are_identical() {
+    let _serial = serial();
+    let rig_id = unique_rig_id("twice");
+    let dir = scratch_dir("twice");
+    let scenario = scenario_path("hover-waves");
+    assert_success(&run(&scenario, &dir.join("a"), &rig_id, &[]));
+    assert_success(&run(&scenario, &dir.join("b"), &rig_id, &[]));
+    let a = std::fs::read(dir.join("a/telemetry.csv")).unwrap();
+    let b = std::fs::read(dir.join("b/telemetry.csv")).unwrap();
+    assert!(a == b, "two lockstep runs differ");
+    remove_rig_files(&rig_id);
+    let _ = std::fs::remove_dir_all(dir);
+}
+
+#[test]
+fn realtime_matches_lockstep_until_its_first_deadline_miss() {
+    let _serial = serial();
+    let rig_id = unique_rig_id("realtime");
+    let dir = scratch_dir("realtime");
+    let scenario = scenario_path("hover-step");
+    let expected = sim(&scenario, &dir.join("sim"));
+    let out = dir.join("rt");
+    let output = run(&scenario, &out, &rig_id, &["--mode", "realtime"]);
+    assert_success(&output);
+    let timing = timing(&out);
+    assert_eq!(timing["mode"], "realtime");
+    let first_miss = timing["processes"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .filter_map(|process| process["first_miss_tick"].as_u64())
+        .min();
+    let telemetry = std::fs::read_to_string(out.join("telemetry.csv")).unwrap();
+    let expected = String::from_utf8(expected).unwrap();
+    // Header plus every tick before the first miss (all of them without one).
+    let rows = first_miss.map_or(usize::MAX, |tick| tick as usize + 1);
+    let compared: Vec<(&str, &str)> = telemetry.lines().zip(expected.lines()).take(rows).collect();
+    assert!(
+        compared.len() > 1,
+        "nothing to compare (first miss at {first_miss:?})"
+    );
+    for (index, (got, want)) in compared.iter().enumerate() {
+        assert_eq!(
+            got, want,
+            "row {index} differs before the first miss ({first_miss:?})"
+        );
+    }
+    if first_miss.is_none() {
+        assert_eq!(
+            telemetry, expected,
+            "a realtime run without misses must equal lockstep"
+        );
+    }
+    remove_rig_files(&rig_id);
+    let _ = std::fs::remove_dir_all(dir);
+}
+
+/// A scenario long enough that a test can act on a running rig.
+fn long_scenario(dir: &Path) -> PathBuf {
+    let path = dir.join("long.toml");
+    std::fs::write(
+        &path,
+        "[scenario]\nname = \"long\"\nduration_s = 600.0\nseed = 1\n\n[reference]\nkind = \"hover\"\n\
+         position_world_m = [0.0, 0.0, 5.0]\n",
+    )
+    .unwrap();
+    path
+}
+
+fn spawn_run(scenario: &Path, out: &Path, rig_id: &str, extra: &[&str]) -> Child {
+    let mut command = Command::new(rig_binary());
+    command
+        .args([
+            "run",
+            scenario.to_str().unwrap(),
+            "--out",
+            out.to_str().unwrap(),
+            "--rig-id",
+            rig_id,
+        ])
+        .args(extra)
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped());
+    command.spawn().expect("spawn rig run")
+}
+
+/// Waits until `process` of `rig_id` is running and the run has started.
+fn wait_running(process: &str, rig_id: &str, out: &Path) -> i32 {
+    let deadline = Instant::now() + Duration::from_secs(20);
+    loop {
+        let started =
+            std::fs::metadata(out.join("telemetry.csv")).is_ok_and(|meta| meta.len() > 100_000);
+        if let (Some(pid), true) = (pids_of(process, rig_id).first().copied(), started) {
+            return pid;
+        }
+        assert!(
+            Instant::now() < deadline,
+            "{process} of rig {rig_id} never got going"
+        );
+        std::thread::sleep(Duration::from_millis(20));
+    }
+}
+
+/// Waits (bounded) for the launcher and returns its output and how long it
+/// took after `since`.
+fn finish(mut child: Child, since: Instant, bound: Duration) -> (Output, Duration) {
+    loop {
+        if let Ok(Some(_)) = child.try_wait() {
+            let elapsed = since.elapsed();
+            return (child.wait_with_output().unwrap(), elapsed);
+        }
+        if since.elapsed() > bound {
+            let _ = child.kill();
+            let output = child.wait_with_output().unwrap();
+            panic!(
+                "rig run still running {bound:?} after the fault: {}",
+                String::from_utf8_lossy(&output.stderr)
+            );
+        }
+        std::thread::sleep(Duration::from_millis(10));
+    }
+}
+
+fn signal(pid: i32, signal: i32) {
+    // SAFETY: sending a signal to a pid we looked up; no memory involved.
+    let result = unsafe { libc::kill(pid, signal) };
+    assert_eq!(result, 0, "kill({pid}, {signal}) failed");
+}
+
+#[test]
+fn kill_9_of_each_process_is_diagnosed_and_the_next_run_starts_clean() {
+    let _serial = serial();
+    let rig_id = unique_rig_id("kill9");
+    let dir = scratch_dir("kill9");
+    let scenario = long_scenario(&dir);
+    for victim in PROCESSES {
+        let out = dir.join(victim);
+        let child = spawn_run(&scenario, &out, &rig_id, &["--timeout-ms", "500"]);
+        let pid = wait_running(victim, &rig_id, &out);
+        signal(pid, libc::SIGKILL);
+        let (output, elapsed) = finish(child, Instant::now(), Duration::from_secs(10));
+        let stderr = String::from_utf8_lossy(&output.stderr);
+        assert_eq!(output.status.code(), Some(4), "{victim}: {stderr}");
+        let headline = stderr
+            .lines()
+            .find(|line| line.starts_with("error: "))
+            .unwrap_or_default();
+        assert!(
+            headline.starts_with(&format!("error: {victim} was killed by signal 9 at tick ")),
+            "{victim}: {stderr}"
+        );
+        assert!(!stderr.contains("panicked"), "{stderr}");
+        // Bounded: detection is immediate (the launcher reaps the child), the
+        // rest is the diagnosis settle and the stop grace period.
+        assert!(
+            elapsed < Duration::from_secs(5),
+            "{victim}: took {elapsed:?}"
+        );
+        assert_nothing_left(&rig_id);
+    }
+    // The killed processes left dead iceoryx2 nodes behind; the next run
+    // cleans them up and runs normally.
+    let output = run(
+        &scenario_path("hover-pulse"),
+        &dir.join("after"),
+        &rig_id,
+        &[],
+    );
+    assert_success(&output);
+    remove_rig_files(&rig_id);
+    let _ = std::fs::remove_dir_all(dir);
+}
+
+#[test]
+fn a_stalled_process_is_named_within_its_timeout() {
+    let _serial = serial();
+    // SIGSTOP: the process is alive but stuck, the case PX4 lockstep users
+    // hit most. Lockstep uses the configured timeout; realtime 100 ms.
+    let rig_id = unique_rig_id("stall");
+    let dir = scratch_dir("stall");
+    let scenario = long_scenario(&dir);
+    for (mode, victim) in [
+        ("lockstep", "disturbance-proc"),
+        ("realtime", "controller-proc"),
+    ] {
+        let out = dir.join(mode);
+        let child = spawn_run(
+            &scenario,
+            &out,
+            &rig_id,
+            &["--mode", mode, "--timeout-ms", "300"],
+        );
+        let pid = wait_running(victim, &rig_id, &out);
+        let stopped_at = Instant::now();
+        signal(pid, libc::SIGSTOP);
+        let (output, elapsed) = finish(child, stopped_at, Duration::from_secs(10));
+        let stderr = String::from_utf8_lossy(&output.stderr);
+        assert_eq!(output.status.code(), Some(4), "{mode}: {stderr}");
+        assert!(
+            stderr.contains(&format!("error: {victim} stalled or failed at tick")),
+            "{mode}: {stderr}"
+        );
+        let timeout = if mode == "lockstep" {
+            "within 300 ms"
+        } else {
+            "within 100 ms"
+        };
+        assert!(stderr.contains(timeout), "{mode}: {stderr}");
+        // Timeout + diagnosis settle (0.3 s) + stop grace before the kill (0.5 s).
+        assert!(elapsed < Duration::from_secs(3), "{mode}: took {elapsed:?}");
+        assert_nothing_left(&rig_id);
+    }
+    remove_rig_files(&rig_id);
+    let _ = std::fs::remove_dir_all(dir);
+}
+
+#[test]
+fn rigs_with_different_ids_run_side_by_side() {
+    let _serial = serial();
+    let dir = scratch_dir("parallel");
+    let ids = [unique_rig_id("left"), unique_rig_id("right")];
+    let scenarios = [scenario_path("hover-pulse"), scenario_path("hover-sine")];
+    let expected: Vec<Vec<u8>> = scenarios
+        .iter()
+        .enumerate()
+        .map(|(index, scenario)| sim(scenario, &dir.join(format!("sim{index}"))))
+        .collect();
+    let children: Vec<Child> = (0..2)
+        .map(|index| {
+            spawn_run(
+                &scenarios[index],
+                &dir.join(format!("run{index}")),
+                &ids[index],
+                &[],
+            )
+        })
+        .collect();
+    for (index, child) in children.into_iter().enumerate() {
+        let (output, _) = finish(child, Instant::now(), Duration::from_secs(60));
+        assert_success(&output);
+        let telemetry = std::fs::read(dir.join(format!("run{index}/telemetry.csv"))).unwrap();
+        assert!(
+            telemetry == expected[index],
+            "rig {} differs from its in-process run",
+            ids[index]
+        );
+    }
+    for id in &ids {
+        remove_rig_files(id);
+    }
+    let _ = std::fs::remove_dir_all(dir);
+}
+
+#[test]
+fn a_rig_id_in_use_is_refused_and_ctrl_c_stops_cleanly() {
+    let _serial = serial();
+    let rig_id = unique_rig_id("inuse");
+    let dir = scratch_dir("inuse");
+    let scenario = long_scenario(&dir);
+    let first_out = dir.join("first");
+    let first = spawn_run(&scenario, &first_out, &rig_id, &[]);
+    let launcher_pid = first.id() as i32;
+    wait_running("plant-proc", &rig_id, &first_out);
+    let second = run(
+        &scenario_path("hover-pulse"),
+        &dir.join("second"),
+        &rig_id,
+        &[],
+    );
+    let stderr = String::from_utf8_lossy(&second.stderr);
+    assert_eq!(second.status.code(), Some(4), "{stderr}");
+    assert!(
+        stderr.contains(&format!("rig id `{rig_id}` is in use")),
+        "{stderr}"
+    );
+    // Ctrl-C (SIGINT to the launcher): processes stopped, files flushed.
+    let interrupted_at = Instant::now();
+    signal(launcher_pid, libc::SIGINT);
+    let (output, _) = finish(first, interrupted_at, Duration::from_secs(10));
+    let stderr = String::from_utf8_lossy(&output.stderr);
+    assert_eq!(output.status.code(), Some(130), "{stderr}");
+    assert!(stderr.contains("interrupted at tick"), "{stderr}");
+    let telemetry = std::fs::read_to_string(first_out.join("telemetry.csv")).unwrap();
+    assert!(
+        telemetry.ends_with('\n'),
+        "telemetry not flushed to a whole row"
+    );
+    assert_nothing_left(&rig_id);
+    remove_rig_files(&rig_id);
+    let _ = std::fs::remove_dir_all(dir);
+}
