@@ -385,6 +385,8 @@ fn output_error(path: &Path) -> impl FnOnce(std::io::Error) -> LaunchError + '_ 
 pub struct LaunchOptions<'a> {
     pub args: &'a RunArgs,
     pub out_dir: &'a Path,
+    /// Write `telemetry.csv` (metrics and timing are always written).
+    pub telemetry: bool,
     /// Called with the number of recorded ticks as the run progresses.
     pub progress: Option<&'a mut dyn FnMut(u64)>,
 }
@@ -621,9 +623,15 @@ fn supervise(
 
     // 3. Record.
     let telemetry_path = options.out_dir.join("telemetry.csv");
-    let file = File::create(&telemetry_path).map_err(output_error(&telemetry_path))?;
-    let mut telemetry = TelemetryWriter::new(BufWriter::with_capacity(1 << 20, file))
-        .map_err(output_error(&telemetry_path))?;
+    let mut telemetry = if options.telemetry {
+        let file = File::create(&telemetry_path).map_err(output_error(&telemetry_path))?;
+        Some(
+            TelemetryWriter::new(BufWriter::with_capacity(1 << 20, file))
+                .map_err(output_error(&telemetry_path))?,
+        )
+    } else {
+        None
+    };
     let onset = build_disturbance(&run.scenario)?.onset_s();
     let mut metrics =
         MetricsAccumulator::new(&run.scenario, run.scenario.controller.kind.name(), onset);
@@ -637,9 +645,11 @@ fn supervise(
         complete.clear();
         recorder.collect(run.mode, &mut complete)?;
         for record in &complete {
-            telemetry
-                .write(record)
-                .map_err(output_error(&telemetry_path))?;
+            if let Some(telemetry) = telemetry.as_mut() {
+                telemetry
+                    .write(record)
+                    .map_err(output_error(&telemetry_path))?;
+            }
             metrics.push(record);
         }
         let recorded = recorder.next_tick;
@@ -690,13 +700,17 @@ fn supervise(
                     process.poll_exit();
                 }
             }
-            let _ = telemetry.finish();
+            if let Some(writer) = telemetry.take() {
+                let _ = writer.finish();
+            }
             return Err(LaunchError::Failed(diagnose(
                 processes, recorder, recorded, ticks,
             )));
         }
         if last_advance.elapsed() > stall_timeout && recorded < ticks {
-            let _ = telemetry.finish();
+            if let Some(writer) = telemetry.take() {
+                let _ = writer.finish();
+            }
             return Err(LaunchError::Failed(stall_report(
                 processes,
                 recorder,
@@ -705,13 +719,17 @@ fn supervise(
             )));
         }
         if INTERRUPTED.load(Ordering::SeqCst) {
-            telemetry.finish().map_err(output_error(&telemetry_path))?;
+            if let Some(writer) = telemetry.take() {
+                writer.finish().map_err(output_error(&telemetry_path))?;
+            }
             return Err(LaunchError::Interrupted { tick: recorded });
         }
         inbox.wait(Duration::from_millis(1))?;
     }
     let wall_s = wall_s.unwrap_or_else(|| started.elapsed().as_secs_f64());
-    telemetry.finish().map_err(output_error(&telemetry_path))?;
+    if let Some(writer) = telemetry.take() {
+        writer.finish().map_err(output_error(&telemetry_path))?;
+    }
 
     let metrics = metrics.finish();
     let metrics_path = options.out_dir.join("metrics.json");

@@ -61,6 +61,28 @@ enum Command {
         #[arg(long)]
         out: Option<PathBuf>,
     },
+    /// Measure: in-process loop vs the four-process rig (lockstep), the tick
+    /// chain over iceoryx2 vs UDP loopback, and optionally a realtime soak.
+    Bench {
+        /// Scenario for the in-process and four-process runs.
+        #[arg(default_value = "scenarios/hover-waves.toml")]
+        scenario: PathBuf,
+        /// Ticks per measurement.
+        #[arg(long, default_value_t = 30_000)]
+        ticks: u64,
+        /// Yield-poll budget of every process, µs.
+        #[arg(long, default_value_t = 50)]
+        spin_us: u64,
+        /// Also run a realtime soak of this many seconds (0: skip).
+        #[arg(long, default_value_t = 0.0)]
+        realtime_s: f64,
+        /// SCHED_FIFO priority for the realtime soak (refused → warning).
+        #[arg(long)]
+        sched_fifo: Option<u8>,
+        /// Output folder (bench.json and the runs' files).
+        #[arg(long, default_value = "out/bench")]
+        out: PathBuf,
+    },
     /// Compare on every scenario of a folder and regenerate the README's results section.
     Report {
         /// Folder of scenario files.
@@ -92,6 +114,12 @@ impl Failure {
         Self {
             code: 3,
             error: error.into(),
+        }
+    }
+    fn run_failed(message: String) -> Self {
+        Self {
+            code: 4,
+            error: anyhow::anyhow!(message),
         }
     }
     fn run(error: RunError) -> Self {
@@ -219,6 +247,260 @@ fn sim(
     Ok(())
 }
 
+mod bench {
+    //! `rig bench`: throughput of the rig's transports, measured side by
+    //! side in one run.
+
+    use std::path::{Path, PathBuf};
+    use std::process::{Command, Stdio};
+    use std::time::{Duration, Instant};
+
+    use clap::Parser;
+    use rig::launch::{LaunchOptions, RunTiming, launch};
+    use rig::process::RunArgs;
+    use rig::sim::Simulation;
+    use serde::Serialize;
+
+    use super::{Failure, load};
+
+    #[derive(Parser)]
+    struct RunArgsCli {
+        #[command(flatten)]
+        run: RunArgs,
+    }
+
+    #[derive(Serialize)]
+    struct BenchReport {
+        ticks: u64,
+        spin_us: u64,
+        in_process_ticks_per_s: f64,
+        four_process_iceoryx2_ticks_per_s: f64,
+        four_process_vs_in_process: f64,
+        chain_iceoryx2_ticks_per_s: f64,
+        chain_udp_ticks_per_s: f64,
+        iceoryx2_vs_udp: f64,
+        realtime: Option<RunTiming>,
+    }
+
+    fn run_args(argv: Vec<String>) -> RunArgs {
+        RunArgsCli::parse_from(std::iter::once("rig".to_string()).chain(argv)).run
+    }
+
+    /// Runs the four roles of `chain-bench` and returns the plant's ticks/s.
+    fn chain(transport: &str, id: u16, ticks: u64, spin_us: u64) -> Result<f64, Failure> {
+        let binary = std::env::current_exe()
+            .ok()
+            .and_then(|exe| exe.parent().map(|dir| dir.join("chain-bench")))
+            .unwrap_or_else(|| PathBuf::from("chain-bench"));
+        let mut children = Vec::new();
+        for role in ["plant", "disturbance", "controller", "esc"] {
+            let child = Command::new(&binary)
+                .args([
+                    "--role",
+                    role,
+                    "--transport",
+                    transport,
+                    "--id",
+                    &id.to_string(),
+                ])
+                .args([
+                    "--ticks",
+                    &ticks.to_string(),
+                    "--spin-us",
+                    &spin_us.to_string(),
+                ])
+                .stdout(Stdio::piped())
+                .stderr(Stdio::inherit())
+                .spawn()
+                .map_err(|error| {
+                    Failure::output(anyhow::anyhow!(
+                        "cannot start {}: {error}",
+                        binary.display()
+                    ))
+                })?;
+            children.push(child);
+        }
+        let deadline = Instant::now() + Duration::from_secs(120);
+        let mut plant_output = None;
+        for (index, mut child) in children.into_iter().enumerate() {
+            loop {
+                if let Ok(Some(_)) = child.try_wait() {
+                    break;
+                }
+                if Instant::now() > deadline {
+                    let _ = child.kill();
+                    break;
+                }
+                std::thread::sleep(Duration::from_millis(5));
+            }
+            let output = child
+                .wait_with_output()
+                .map_err(|error| Failure::output(anyhow::anyhow!("chain-bench: {error}")))?;
+            if !output.status.success() {
+                return Err(Failure::run_failed(format!(
+                    "chain-bench {transport} role {index} failed"
+                )));
+            }
+            if index == 0 {
+                plant_output = Some(output.stdout);
+            }
+        }
+        let stdout =
+            String::from_utf8_lossy(plant_output.as_deref().unwrap_or_default()).into_owned();
+        let report: serde_json::Value = serde_json::from_str(stdout.trim()).map_err(|error| {
+            Failure::run_failed(format!(
+                "chain-bench {transport}: bad report `{stdout}`: {error}"
+            ))
+        })?;
+        report["ticks_per_s"].as_f64().ok_or_else(|| {
+            Failure::run_failed(format!(
+                "chain-bench {transport}: no ticks_per_s in `{stdout}`"
+            ))
+        })
+    }
+
+    pub fn bench(
+        scenario_path: &Path,
+        ticks: u64,
+        spin_us: u64,
+        realtime_s: f64,
+        sched_fifo: Option<u8>,
+        out: &Path,
+    ) -> Result<(), Failure> {
+        let duration_s = ticks as f64 / 1000.0;
+        let mut scenario = load(scenario_path, None)?;
+        scenario.scenario.duration_s = duration_s;
+        scenario.validate().map_err(Failure::input)?;
+
+        // 1. In-process loop (no telemetry file, as the four-process run below).
+        let mut simulation = Simulation::new(&scenario).map_err(Failure::input)?;
+        let started = Instant::now();
+        for _ in 0..simulation.ticks() {
+            simulation
+                .step()
+                .map_err(|error| Failure::run_failed(error.to_string()))?;
+        }
+        let in_process = ticks as f64 / started.elapsed().as_secs_f64();
+        eprintln!("in-process loop: {in_process:.0} ticks/s");
+
+        // 2. The four-process rig, lockstep, recorder on, no CSV.
+        let id = (std::process::id() % 1000) as u16;
+        let scenario_arg = scenario_path.display().to_string();
+        let lockstep = run_args(vec![
+            scenario_arg.clone(),
+            "--rig-id".into(),
+            format!("bench{id}"),
+            "--duration-s".into(),
+            duration_s.to_string(),
+            "--spin-us".into(),
+            spin_us.to_string(),
+        ]);
+        let outcome = launch(LaunchOptions {
+            args: &lockstep,
+            out_dir: &out.join("lockstep"),
+            telemetry: false,
+            progress: None,
+        })
+        .map_err(|error| Failure::run_failed(error.to_string()))?;
+        let four_process = outcome.timing.ticks_per_s;
+        eprintln!("four-process rig (iceoryx2, lockstep): {four_process:.0} ticks/s");
+
+        // 3. The bare tick chain over iceoryx2 and over UDP loopback.
+        let chain_iceoryx2 = chain("iceoryx2", id, ticks, spin_us)?;
+        eprintln!("tick chain over iceoryx2: {chain_iceoryx2:.0} ticks/s");
+        let chain_udp = chain("udp", id, ticks, spin_us)?;
+        eprintln!("tick chain over UDP loopback: {chain_udp:.0} ticks/s");
+
+        // 4. Optional realtime soak.
+        let realtime = if realtime_s > 0.0 {
+            let mut argv = vec![
+                scenario_arg,
+                "--rig-id".into(),
+                format!("bench{id}"),
+                "--mode".into(),
+                "realtime".into(),
+                "--duration-s".into(),
+                realtime_s.to_string(),
+                "--spin-us".into(),
+                spin_us.to_string(),
+            ];
+            if let Some(priority) = sched_fifo {
+                argv.extend(["--sched-fifo".into(), priority.to_string()]);
+            }
+            let args = run_args(argv);
+            let outcome = launch(LaunchOptions {
+                args: &args,
+                out_dir: &out.join("realtime"),
+                telemetry: true,
+                progress: None,
+            })
+            .map_err(|error| Failure::run_failed(error.to_string()))?;
+            Some(outcome.timing)
+        } else {
+            None
+        };
+
+        let report = BenchReport {
+            ticks,
+            spin_us,
+            in_process_ticks_per_s: in_process,
+            four_process_iceoryx2_ticks_per_s: four_process,
+            four_process_vs_in_process: four_process / in_process,
+            chain_iceoryx2_ticks_per_s: chain_iceoryx2,
+            chain_udp_ticks_per_s: chain_udp,
+            iceoryx2_vs_udp: chain_iceoryx2 / chain_udp,
+            realtime,
+        };
+        println!(
+            "| measurement ({ticks} ticks, spin {spin_us} µs) | ticks/s | µs/tick | × real time |"
+        );
+        println!("|---|---:|---:|---:|");
+        for (name, rate) in [
+            ("in-process loop", in_process),
+            ("four-process rig, iceoryx2, lockstep", four_process),
+            ("tick chain only, iceoryx2", chain_iceoryx2),
+            ("tick chain only, UDP loopback", chain_udp),
+        ] {
+            println!(
+                "| {name} | {rate:.0} | {:.1} | {:.0} |",
+                1e6 / rate,
+                rate / 1000.0
+            );
+        }
+        println!(
+            "\nfour-process / in-process: {:.3}; iceoryx2 / UDP (chain): {:.2}",
+            report.four_process_vs_in_process, report.iceoryx2_vs_udp
+        );
+        if let Some(timing) = &report.realtime {
+            println!("\nrealtime soak: {} ticks", timing.ticks);
+            println!(
+                "| process | misses | grace | lateness p50 | p99 | p99.9 | max | execution p50 | p99 |"
+            );
+            println!("|---|---:|---:|---:|---:|---:|---:|---:|---:|");
+            for process in &timing.processes {
+                println!(
+                    "| {} | {} | {} | {:.0} µs | {:.0} µs | {:.0} µs | {:.0} µs | {:.0} µs | {:.0} µs |",
+                    process.process,
+                    process.misses,
+                    process.grace_misses,
+                    process.lateness.p50_us,
+                    process.lateness.p99_us,
+                    process.lateness.p999_us,
+                    process.lateness.max_us,
+                    process.execution.p50_us,
+                    process.execution.p99_us
+                );
+            }
+        }
+        std::fs::create_dir_all(out).map_err(Failure::output)?;
+        let path = out.join("bench.json");
+        let json = serde_json::to_string_pretty(&report).map_err(Failure::output)?;
+        std::fs::write(&path, json).map_err(Failure::output)?;
+        println!("\nwrote {}", path.display());
+        Ok(())
+    }
+}
+
 fn run_rig(args: &RunArgs, out: Option<PathBuf>) -> Result<(), Failure> {
     let scenario = load(&args.scenario, args.seed)?;
     let mode = match args.mode {
@@ -243,6 +525,7 @@ fn run_rig(args: &RunArgs, out: Option<PathBuf>) -> Result<(), Failure> {
     let outcome = launch(LaunchOptions {
         args,
         out_dir: &out,
+        telemetry: true,
         progress: Some(&mut on_progress),
     });
     bar.finish_and_clear();
@@ -369,6 +652,14 @@ fn main() -> ExitCode {
             readme,
         } => report(&scenarios, &out, &readme),
         Command::Run { run, out } => run_rig(&run, out),
+        Command::Bench {
+            scenario,
+            ticks,
+            spin_us,
+            realtime_s,
+            sched_fifo,
+            out,
+        } => bench::bench(&scenario, ticks, spin_us, realtime_s, sched_fifo, &out),
     };
     match outcome {
         Ok(()) => ExitCode::SUCCESS,

@@ -79,6 +79,9 @@ pub struct RunArgs {
     /// Seed override.
     #[arg(long)]
     pub seed: Option<u64>,
+    /// Duration override, s (e.g. a 60 s realtime soak of a short scenario).
+    #[arg(long)]
+    pub duration_s: Option<f64>,
     /// Lockstep: wait this long for an input before declaring its producer
     /// stalled, ms (1..=600000).
     #[arg(long, default_value_t = 2000, value_parser = clap::value_parser!(u64).range(1..=600_000))]
@@ -148,6 +151,15 @@ impl RunArgs {
         if let Some(ControllerChoice(kind)) = self.controller {
             scenario.controller.kind = kind;
         }
+        if let Some(duration_s) = self.duration_s {
+            scenario.scenario.duration_s = duration_s;
+            scenario.validate().map_err(|source| {
+                ResolveError::Scenario(ScenarioError::Invalid {
+                    path: self.scenario.clone(),
+                    source,
+                })
+            })?;
+        }
         let mode = RunMode::from(self.mode);
         let canonical =
             toml::to_string(&scenario).map_err(|error| ResolveError::Hash(error.to_string()))?;
@@ -197,6 +209,9 @@ impl RunArgs {
         }
         if let Some(seed) = self.seed {
             args.extend(["--seed".to_string(), seed.to_string()]);
+        }
+        if let Some(duration_s) = self.duration_s {
+            args.extend(["--duration-s".to_string(), duration_s.to_string()]);
         }
         if let Some(priority) = self.sched_fifo {
             args.extend(["--sched-fifo".to_string(), priority.to_string()]);
