@@ -461,7 +461,34 @@ pub fn launch(options: LaunchOptions<'_>) -> Result<RunOutcome, LaunchError> {
     );
     let last_tick = recorder.next_tick;
     stop_and_reap(&control, &wakers, &mut processes, last_tick);
+    surface_warnings(&processes);
     result
+}
+
+/// Warnings go to each process's log; the user sees the first few of each
+/// here (refused real-time requests, deadline misses) and where the rest are.
+fn surface_warnings(processes: &[Process]) {
+    const SHOWN: usize = 3;
+    for process in processes {
+        let Ok(text) = std::fs::read_to_string(&process.log) else {
+            continue;
+        };
+        let warnings: Vec<&str> = text
+            .lines()
+            .filter(|line| line.contains("warning:"))
+            .collect();
+        for line in warnings.iter().take(SHOWN) {
+            eprintln!("{line}");
+        }
+        if warnings.len() > SHOWN {
+            eprintln!(
+                "{}: {} more warnings in {}",
+                process.role.name(),
+                warnings.len() - SHOWN,
+                process.log.display()
+            );
+        }
+    }
 }
 
 fn spawn(role: ProcessRole, args: &RunArgs, logs_dir: &Path) -> Result<Process, LaunchError> {
