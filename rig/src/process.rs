@@ -435,7 +435,15 @@ impl Shell {
         let release_ns = self.start_ns.get() + tick * rig_msgs::TICK_PERIOD_NS;
         let now_ns = realtime::monotonic_now_ns();
         let spin_ns = self.spin.as_nanos() as u64;
-        let wake_ns = release_ns.saturating_sub(REALTIME_EARLY_WAKE.as_nanos() as u64);
+        // With no spin budget (`--spin-us 0`, e.g. under SCHED_FIFO where
+        // spinning eats the real-time bandwidth) wake at the release and
+        // block on the inbox.
+        let margin_ns = if spin_ns == 0 {
+            0
+        } else {
+            REALTIME_EARLY_WAKE.as_nanos() as u64
+        };
+        let wake_ns = release_ns.saturating_sub(margin_ns);
         if now_ns < wake_ns {
             // Nothing can arrive before the release, so sleep on the clock
             // (µs precision) rather than on the inbox, whose timed wait has
@@ -446,7 +454,7 @@ impl Shell {
                 .wait_until_release(0)?;
             return Ok(());
         }
-        if now_ns < release_ns + spin_ns.max(REALTIME_EARLY_WAKE.as_nanos() as u64) {
+        if now_ns < release_ns + spin_ns.max(margin_ns) {
             std::thread::yield_now();
             return Ok(());
         }

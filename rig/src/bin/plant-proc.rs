@@ -136,7 +136,12 @@ fn tick_loop(
         wake_controller,
     } = built;
     let pacer = Pacer::new(start.start_monotonic_ns, TICK_PERIOD_NS);
-    let early_ns = REALTIME_TIMER_MARGIN.as_nanos() as u64;
+    // No margin without a spin budget (see `--spin-us`).
+    let early_ns = if run.spin.is_zero() {
+        0
+    } else {
+        REALTIME_TIMER_MARGIN.as_nanos() as u64
+    };
     let early = Pacer::new(
         start.start_monotonic_ns.saturating_sub(early_ns),
         TICK_PERIOD_NS,
