@@ -200,7 +200,7 @@ impl FlightController {
             t_s: tick_time_s(tick),
             measured: &state.measured,
             deck: &state.deck,
-            in_contact: state.contact.in_contact,
+            in_contact: state.contact.is_in_contact(),
             rotor_speed_rad_s: &state.rotor_speed_rad_s,
         })
     }
@@ -219,7 +219,7 @@ impl FlightController {
         } else if input.tick.is_multiple_of(u64::from(self.divider)) {
             // Deck references need the deck; until the first deck sample
             // arrives, hold the current position.
-            self.last_reference = if self.reference.needs_deck() && !input.deck.valid {
+            self.last_reference = if self.reference.needs_deck() && !input.deck.is_valid() {
                 Reference {
                     position_world_m: measured.position_world_m,
                     yaw_rad: euler[2],
@@ -278,7 +278,7 @@ impl FlightController {
                 torque_achieved_body_n_m: mixed.torque_achieved_body_n_m,
                 thrust_cmd_n: thrust_n,
                 thrust_achieved_n: mixed.thrust_achieved_n,
-                saturated: mixed.saturated,
+                saturated: u8::from(mixed.saturated),
                 _pad: [0; 7],
             },
         }

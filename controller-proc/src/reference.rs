@@ -542,7 +542,7 @@ mod tests {
         };
         landing.validate().unwrap();
         let deck = DeckObservation {
-            valid: true,
+            valid: 1,
             position_world_m: [1.0, -1.0, 0.4],
             velocity_world_m_s: [0.0, 0.0, 0.3],
             ..Default::default()

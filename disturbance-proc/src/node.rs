@@ -11,7 +11,7 @@ impl DeckState {
     /// Wire form of this deck state, sampled at `tick`.
     pub fn to_observation(&self, tick: u64) -> DeckObservation {
         DeckObservation {
-            valid: true,
+            valid: 1,
             _pad: [0; 7],
             source_tick: tick,
             position_world_m: self.position_world_m.into(),
@@ -23,7 +23,7 @@ impl DeckState {
 
     /// The deck state carried by a wire observation (`None` when not valid).
     pub fn from_observation(observation: &DeckObservation) -> Option<Self> {
-        observation.valid.then(|| Self {
+        observation.is_valid().then(|| Self {
             position_world_m: Vector3::from(observation.position_world_m),
             velocity_world_m_s: Vector3::from(observation.velocity_world_m_s),
             roll_rad: observation.roll_pitch_rad[0],

@@ -214,9 +214,9 @@ impl Quadrotor {
             self.state = self.model.rk4_step(&self.state, &inputs.forces, substep_s);
         }
         self.rotor_speed_rad_s = inputs.forces.rotor_speed_rad_s;
-        let was_in_contact = self.contact.in_contact;
+        let was_in_contact = self.contact.is_in_contact();
         self.resolve_contact(&inputs.surface);
-        self.contact.touchdown = self.contact.in_contact && !was_in_contact;
+        self.contact.touchdown = u8::from(self.contact.is_in_contact() && !was_in_contact);
         let wrench = self.model.rotor_wrench(&inputs.forces.rotor_speed_rad_s);
         self.specific_force_body_m_s2 = self
             .model
@@ -229,14 +229,14 @@ impl Quadrotor {
         let floor_m = surface.height_m + self.landing_gear_height_m;
         let state = &mut self.state;
         if state.position_world_m.z > floor_m {
-            self.contact.in_contact = false;
+            self.contact.in_contact = 0;
             return;
         }
         let relative_vz_m_s = state.velocity_world_m_s.z - surface.vertical_velocity_m_s;
-        if !self.contact.in_contact {
+        if !self.contact.is_in_contact() {
             self.contact.touchdown_relative_vz_m_s = relative_vz_m_s;
         }
-        self.contact.in_contact = true;
+        self.contact.in_contact = 1;
         state.position_world_m.z = floor_m;
         if relative_vz_m_s <= 0.0 {
             // Pressed against the surface: no penetration, no sliding, gear
@@ -487,11 +487,11 @@ mod tests {
         for _ in 0..2000 {
             let contact = plant.step(&inputs, DT_S);
             assert!(plant.rigid_body().position_world_m.z >= params.landing_gear_height_m - 1e-12);
-            touchdowns += usize::from(contact.touchdown);
+            touchdowns += usize::from(contact.is_touchdown());
         }
         assert_eq!(touchdowns, 1);
         let contact = plant.contact();
-        assert!(contact.in_contact);
+        assert!(contact.is_in_contact());
         // Free fall from 0.9 m above the gear: v = −sqrt(2·g·0.9) ≈ −4.2 m/s.
         let expected = -(2.0 * params.gravity_m_s2 * 0.9_f64).sqrt();
         assert!((contact.touchdown_relative_vz_m_s - expected).abs() < 0.05);

@@ -234,7 +234,20 @@ impl Inbox {
     /// notification had arrived.
     /// A signal (Ctrl-C) that interrupts the wait is a wake-up too: the
     /// caller checks its own stop conditions.
+    ///
+    /// iceoryx2 turns the timeout into a socket receive timeout truncated to
+    /// whole µs, and a zero receive timeout means "forever" to the kernel, so
+    /// a sub-µs timeout is a non-blocking check here. The kernel also rounds
+    /// receive timeouts up to its clock tick (1–4 ms): use this for waits
+    /// whose exact end does not matter, never for pacing.
     pub fn wait(&self, timeout: Duration) -> Result<bool, IpcError> {
+        if timeout < Duration::from_micros(1) {
+            let drained = self
+                .listener
+                .try_wait(|_| {})
+                .map_err(|error| IpcError::new("drain inbox", error))?;
+            return Ok(drained > 0);
+        }
         let woken = match self.listener.timed_wait(|_| {}, timeout) {
             Ok(count) => count,
             Err(ListenerWaitError::InterruptSignal) => return Ok(false),

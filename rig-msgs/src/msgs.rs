@@ -87,8 +87,10 @@ pub struct VehicleState {
 #[repr(C)]
 #[derive(Clone, Copy, Debug, Default, PartialEq, ZeroCopySend)]
 pub struct DeckObservation {
-    /// True when a deck exists and has been received at least once.
-    pub valid: bool,
+    /// 1 when a deck exists and has been received at least once, else 0.
+    /// (Flags are `u8`, not `bool`: a peer may write any byte into shared
+    /// memory, and a `bool` that is neither 0 nor 1 is undefined behaviour.)
+    pub valid: u8,
     pub _pad: [u8; 7],
     /// Tick of the disturbance sample this deck state came from.
     pub source_tick: u64,
@@ -106,10 +108,10 @@ pub struct DeckObservation {
 #[repr(C)]
 #[derive(Clone, Copy, Debug, Default, PartialEq, ZeroCopySend)]
 pub struct ContactState {
-    /// The vehicle rests on (or is pressed against) the ground or deck.
-    pub in_contact: bool,
-    /// True on the tick the vehicle first touched down after being airborne.
-    pub touchdown: bool,
+    /// 1 while the vehicle rests on (or is pressed against) the ground or deck.
+    pub in_contact: u8,
+    /// 1 on the tick the vehicle first touched down after being airborne.
+    pub touchdown: u8,
     pub _pad: [u8; 6],
     /// Vertical speed relative to the surface at the last touchdown, m/s
     /// (negative = descending).
@@ -119,7 +121,7 @@ pub struct ContactState {
 /// Published by the plant at the start of tick k: the state at time k·dt.
 #[repr(C)]
 #[derive(Clone, Copy, Debug, Default, PartialEq, ZeroCopySend)]
-#[type_name("rig_msgs::PlantState.v1")]
+#[type_name("rig_msgs::PlantState.v2")]
 pub struct PlantState {
     pub stamp: Stamp,
     /// True state.
@@ -136,7 +138,7 @@ pub struct PlantState {
 /// Environment inputs for the step from tick k to k+1.
 #[repr(C)]
 #[derive(Clone, Copy, Debug, Default, PartialEq, ZeroCopySend)]
-#[type_name("rig_msgs::Disturbance.v1")]
+#[type_name("rig_msgs::Disturbance.v2")]
 pub struct Disturbance {
     pub stamp: Stamp,
     /// Wind velocity at the vehicle, world frame, m/s.
@@ -170,15 +172,15 @@ pub struct ControllerDebug {
     /// Collective thrust asked for and delivered, N.
     pub thrust_cmd_n: f64,
     pub thrust_achieved_n: f64,
-    /// True when any rotor hit a limit this tick.
-    pub saturated: bool,
+    /// 1 when any rotor hit a limit this tick.
+    pub saturated: u8,
     pub _pad: [u8; 7],
 }
 
 /// Controller output for tick k.
 #[repr(C)]
 #[derive(Clone, Copy, Debug, Default, PartialEq, ZeroCopySend)]
-#[type_name("rig_msgs::MotorCommand.v1")]
+#[type_name("rig_msgs::MotorCommand.v2")]
 pub struct MotorCommand {
     pub stamp: Stamp,
     /// Rotor speed set-point per motor, rad/s (motor numbering: [`MOTOR_COUNT`]).
@@ -198,6 +200,28 @@ pub struct EscFeedback {
     /// The quantised command each ESC received, DroneCAN RawCommand units
     /// (0..=8191 = 0..100 % of the ESC's speed range).
     pub raw_command: [i16; MOTOR_COUNT],
+}
+
+impl DeckObservation {
+    pub fn is_valid(&self) -> bool {
+        self.valid != 0
+    }
+}
+
+impl ContactState {
+    pub fn is_in_contact(&self) -> bool {
+        self.in_contact != 0
+    }
+
+    pub fn is_touchdown(&self) -> bool {
+        self.touchdown != 0
+    }
+}
+
+impl ControllerDebug {
+    pub fn is_saturated(&self) -> bool {
+        self.saturated != 0
+    }
 }
 
 /// A message of the tick chain: it carries the tick it belongs to.

@@ -462,6 +462,12 @@ pub fn launch(options: LaunchOptions<'_>) -> Result<RunOutcome, LaunchError> {
     let last_tick = recorder.next_tick;
     stop_and_reap(&control, &wakers, &mut processes, last_tick);
     surface_warnings(&processes);
+    drop((recorder, health, control, progress_out, inbox, wakers, node));
+    // Killed children leave dead nodes behind; clean them now rather than at
+    // the next run of this id.
+    if let Err(error) = ipc::cleanup_dead_nodes(&config) {
+        eprintln!("rig: warning: cleaning up dead iceoryx2 nodes: {error}");
+    }
     result
 }
 
@@ -496,18 +502,29 @@ fn spawn(role: ProcessRole, args: &RunArgs, logs_dir: &Path) -> Result<Process, 
     let path = binary_path(role);
     let log = logs_dir.join(format!("{}.log", role.name()));
     let log_file = File::create(&log).map_err(output_error(&log))?;
-    let child = Command::new(&path)
-        .args(args.to_child_args())
+    let mut command = Command::new(&path);
+    command
+        .args(args.to_child_args(role))
         .stdin(Stdio::null())
         .stdout(Stdio::null())
         .stderr(Stdio::from(log_file))
-        .process_group(0)
-        .spawn()
-        .map_err(|source| LaunchError::Spawn {
-            process: role.name(),
-            path: path.clone(),
-            source,
-        })?;
+        .process_group(0);
+    // SAFETY: between fork and exec only prctl is called, which is
+    // async-signal-safe. If the launcher dies (even by SIGKILL), the kernel
+    // kills the child, so no orphan runs out its ticks alone.
+    unsafe {
+        command.pre_exec(|| {
+            if libc::prctl(libc::PR_SET_PDEATHSIG, libc::SIGKILL) != 0 {
+                return Err(std::io::Error::last_os_error());
+            }
+            Ok(())
+        });
+    }
+    let child = command.spawn().map_err(|source| LaunchError::Spawn {
+        process: role.name(),
+        path: path.clone(),
+        source,
+    })?;
     Ok(Process {
         role,
         child,
@@ -586,9 +603,27 @@ fn supervise(
     // 1. Everyone ready with our configuration.
     let ready_deadline = Instant::now() + READY_TIMEOUT;
     loop {
-        read_health(health, processes)?;
+        if INTERRUPTED.load(Ordering::SeqCst) {
+            return Err(LaunchError::Interrupted { tick: 0 });
+        }
         for process in processes.iter_mut() {
             process.poll_exit();
+        }
+        read_health(health, processes)?;
+        if let Some(process) = processes
+            .iter()
+            .find(|process| reported_failure(process).is_some())
+        {
+            return Err(LaunchError::Failed(format!(
+                "{} failed before the run started{}",
+                process.role.name(),
+                process
+                    .last_log_line()
+                    .map(|line| format!(": {line}"))
+                    .unwrap_or_default()
+            )));
+        }
+        for process in processes.iter_mut() {
             if let Some(report) = process.health
                 && report.config_hash != run.config_hash
             {
@@ -668,6 +703,8 @@ fn supervise(
     let mut last_advance = Instant::now();
     let mut last_recorded = 0;
     let mut wall_s: Option<f64> = None;
+    let mut all_recorded_at: Option<Instant> = None;
+    let done_timeout = run.input_timeout + Duration::from_secs(1);
     loop {
         complete.clear();
         recorder.collect(run.mode, &mut complete)?;
@@ -703,17 +740,32 @@ fn supervise(
                 last_published_progress = Some(through);
             }
         }
-        read_health(health, processes)?;
+        // Exits first, then health: a process that reported and exited in
+        // between is then seen with its report, never as a crash.
         for process in processes.iter_mut() {
             process.poll_exit();
         }
+        read_health(health, processes)?;
         if recorded >= ticks {
             wall_s.get_or_insert_with(|| started.elapsed().as_secs_f64());
+            let finished_at = *all_recorded_at.get_or_insert_with(Instant::now);
             if processes
                 .iter()
                 .all(|process| process.state() == Some(ProcessState::Done))
             {
                 break;
+            }
+            if finished_at.elapsed() > done_timeout {
+                let missing: Vec<&str> = processes
+                    .iter()
+                    .filter(|process| process.state() != Some(ProcessState::Done))
+                    .map(|process| process.role.name())
+                    .collect();
+                return Err(LaunchError::Failed(format!(
+                    "every tick was recorded, but {} did not report done within {} ms",
+                    missing.join(", "),
+                    done_timeout.as_millis()
+                )));
             }
         }
         if something_wrong(processes) {
@@ -722,10 +774,10 @@ fn supervise(
             let settle_until = Instant::now() + DIAGNOSIS_SETTLE;
             while Instant::now() < settle_until && !all_settled(processes) {
                 inbox.wait(Duration::from_millis(2))?;
-                read_health(health, processes)?;
                 for process in processes.iter_mut() {
                     process.poll_exit();
                 }
+                read_health(health, processes)?;
             }
             if let Some(writer) = telemetry.take() {
                 let _ = writer.finish();

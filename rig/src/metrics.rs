@@ -167,7 +167,7 @@ impl MetricsAccumulator {
         self.ticks += 1;
         self.last_t_s = t_s;
         let contact = record.plant.contact;
-        if contact.touchdown && self.touchdown.is_none() {
+        if contact.is_touchdown() && self.touchdown.is_none() {
             self.touchdown = Some(Touchdown {
                 time_s: t_s,
                 relative_vz_m_s: contact.touchdown_relative_vz_m_s,
@@ -202,7 +202,7 @@ impl MetricsAccumulator {
             }
         }
         self.previous_torque = Some(debug.torque_cmd_body_n_m);
-        self.saturated += u64::from(debug.saturated);
+        self.saturated += u64::from(debug.is_saturated());
     }
 
     pub fn finish(self) -> RunMetrics {

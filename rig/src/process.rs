@@ -98,7 +98,7 @@ pub struct RunArgs {
     /// Realtime: lock all memory (mlockall); refused → warning.
     #[arg(long)]
     pub lock_memory: bool,
-    /// Realtime: pin to this CPU; refused → warning.
+    /// Realtime: pin the plant (the clock master) to this CPU; refused → warning.
     #[arg(long)]
     pub cpu: Option<usize>,
     /// Timer slack to request, ns (Linux default 50000).
@@ -187,8 +187,10 @@ impl RunArgs {
         })
     }
 
-    /// The same options as arguments for a child process.
-    pub fn to_child_args(&self) -> Vec<String> {
+    /// The same options as arguments for the child process `role`.
+    /// `--cpu` goes to the plant only: pinning all four processes to one CPU
+    /// would make them starve each other.
+    pub fn to_child_args(&self, role: ProcessRole) -> Vec<String> {
         let mut args = vec![
             self.scenario.display().to_string(),
             "--rig-id".to_string(),
@@ -219,7 +221,7 @@ impl RunArgs {
         if self.lock_memory {
             args.push("--lock-memory".to_string());
         }
-        if let Some(cpu) = self.cpu {
+        if let Some(cpu) = self.cpu.filter(|_| role == ProcessRole::Plant) {
             args.extend(["--cpu".to_string(), cpu.to_string()]);
         }
         if let Some(slack) = self.timer_slack_ns {
@@ -325,6 +327,9 @@ pub struct Shell {
     mode: RunMode,
     /// Realtime: CLOCK_MONOTONIC release of tick 0 (set by the start message).
     start_ns: std::cell::Cell<u64>,
+    /// Ticks in the run (set by the start message): no valid input is stamped
+    /// at or beyond it.
+    ticks: std::cell::Cell<u64>,
 }
 
 impl Shell {
@@ -344,6 +349,7 @@ impl Shell {
             spin: run.spin,
             mode: run.mode,
             start_ns: std::cell::Cell::new(0),
+            ticks: std::cell::Cell::new(0),
         };
         Ok(shell)
     }
@@ -388,6 +394,7 @@ impl Shell {
                     }
                     RunCommand::Start => {
                         self.start_ns.set(control.start_monotonic_ns);
+                        self.ticks.set(control.ticks);
                         return Ok(control);
                     }
                     RunCommand::Stop => return Err(ProcessError::Stopped),
@@ -432,7 +439,7 @@ impl Shell {
     /// shortly before it, then yield-poll for the spin budget (an event
     /// wake-up costs tens of µs, a poll ~1 µs), then sleep again.
     fn idle_realtime(&self, tick: u64, until: Instant) -> Result<(), ProcessError> {
-        let release_ns = self.start_ns.get() + tick * rig_msgs::TICK_PERIOD_NS;
+        let release_ns = release_of(self.start_ns.get(), tick);
         let now_ns = realtime::monotonic_now_ns();
         let spin_ns = self.spin.as_nanos() as u64;
         // With no spin budget (`--spin-us 0`, e.g. under SCHED_FIFO where
@@ -493,6 +500,23 @@ impl Shell {
                 if received < tick {
                     continue;
                 }
+                // A stamp the producer cannot have reached is a broken peer,
+                // not a reason to skip ahead (or to loop for 2^64 ticks).
+                let reachable = match self.mode {
+                    RunMode::Lockstep => self.ticks.get(),
+                    RunMode::Realtime => {
+                        let elapsed_ns =
+                            realtime::monotonic_now_ns().saturating_sub(self.start_ns.get());
+                        (elapsed_ns / rig_msgs::TICK_PERIOD_NS + 2).min(self.ticks.get())
+                    }
+                };
+                if received >= reachable {
+                    return Err(ProcessError::StaleInput {
+                        peer,
+                        expected: tick,
+                        received,
+                    });
+                }
                 if received > tick && self.mode == RunMode::Lockstep {
                     return Err(ProcessError::StaleInput {
                         peer,
@@ -518,6 +542,12 @@ impl Shell {
             }
         }
     }
+}
+
+/// Realtime release of `tick` (saturating: a nonsense start time from a
+/// peer cannot overflow).
+fn release_of(start_ns: u64, tick: u64) -> u64 {
+    start_ns.saturating_add(tick.saturating_mul(rig_msgs::TICK_PERIOD_NS))
 }
 
 /// Per-process timing of the tick loop.
@@ -557,7 +587,7 @@ impl ProcessTiming {
         let woke_ns = realtime::monotonic_now_ns();
         let release_ns = match self.mode {
             RunMode::Lockstep => waiting_since_ns,
-            RunMode::Realtime => self.start_ns + tick * rig_msgs::TICK_PERIOD_NS,
+            RunMode::Realtime => release_of(self.start_ns, tick),
         };
         Release {
             release_ns,
@@ -750,7 +780,7 @@ mod tests {
         ])
         .run;
         let mut argv = vec!["process".to_string()];
-        argv.extend(parent.to_child_args());
+        argv.extend(parent.to_child_args(ProcessRole::Controller));
         let child = Cli::parse_from(argv).run;
         assert_eq!(
             parent.resolve().unwrap().config_hash,

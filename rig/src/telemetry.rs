@@ -165,7 +165,7 @@ fn float_values(record: &TickRecord) -> [f64; FLOAT_COLUMNS] {
         torque[0],
         torque[1],
         torque[2],
-        if deck.valid {
+        if deck.is_valid() {
             deck.position_world_m[2]
         } else {
             0.0
@@ -195,8 +195,8 @@ impl<W: Write> TelemetryWriter<W> {
         writeln!(
             self.out,
             ",{},{}",
-            u8::from(record.plant.contact.in_contact),
-            u8::from(record.command.debug.saturated)
+            u8::from(record.plant.contact.is_in_contact()),
+            u8::from(record.command.debug.is_saturated())
         )
     }
 

@@ -2,8 +2,9 @@
 //!
 //! `--esc sim` (the only backend until the CAN issue) answers motor command
 //! k with the simulated ESC bank's rotor speeds for the step k → k+1, then
-//! wakes the plant. On a stop or a failure it commands zero: with simulated
-//! ESCs that is the last message it publishes.
+//! wakes the plant. On a stop or any failure it commands zero before it
+//! exits (the simulated motors spin down; with CAN ESCs, in the next issue,
+//! that is a zero RawCommand).
 
 use clap::Parser;
 use rig::process::{ProcessTiming, RunArgs, run_process};
@@ -55,25 +56,29 @@ fn main() -> std::process::ExitCode {
         |shell, run, start, (mut bank, commands, output, plant)| {
             let mut timing = ProcessTiming::new(run, start, ROLE);
             let mut tick = 0;
-            while tick < start.ticks {
-                let waiting_since = monotonic_now_ns();
-                let command = match shell.await_input(&commands, tick, ProcessRole::Controller) {
-                    Ok(command) => command,
-                    Err(error) => {
-                        // Failsafe: the motors get a zero command before we go.
-                        eprintln!("esc-bridge: commanding zero at tick {tick}");
-                        bank.update(&MotorCommand::default());
-                        return Err(error);
-                    }
-                };
-                timing.skipped(tick, command.stamp.tick)?;
-                tick = command.stamp.tick;
-                let release = timing.release(tick, waiting_since);
-                let feedback = bank.update(&command);
-                ipc::send(&output, feedback, "ESC feedback")?;
-                plant.wake()?;
-                timing.record(tick, &release, monotonic_now_ns())?;
-                tick += 1;
+            let outcome = (|| {
+                while tick < start.ticks {
+                    let waiting_since = monotonic_now_ns();
+                    let command = shell.await_input(&commands, tick, ProcessRole::Controller)?;
+                    timing.skipped(tick, command.stamp.tick)?;
+                    tick = command.stamp.tick;
+                    let release = timing.release(tick, waiting_since);
+                    let feedback = bank.update(&command);
+                    ipc::send(&output, feedback, "ESC feedback")?;
+                    plant.wake()?;
+                    timing.record(tick, &release, monotonic_now_ns())?;
+                    tick += 1;
+                }
+                Ok(())
+            })();
+            if let Err(error) = outcome {
+                // Failsafe on any failure or stop: the ESCs get a zero
+                // command before the bridge goes quiet (simulated bank: its
+                // motors spin down; CAN ESCs: a zero RawCommand, after which
+                // their own command timeout also fires).
+                eprintln!("esc-bridge: commanding zero at tick {tick}");
+                bank.update(&MotorCommand::default());
+                return Err(error);
             }
             Ok(timing.report())
         },

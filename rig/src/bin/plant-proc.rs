@@ -23,7 +23,7 @@ use rig::process::{
 use rig::sim::build_plant;
 use rig_ipc::ipc::{self, CHAIN_BUFFER, RECORD_WINDOW_TICKS};
 use rig_ipc::ipc::{Transport, Waker};
-use rig_ipc::realtime::{Pacer, Release, monotonic_now_ns};
+use rig_ipc::realtime::{Pacer, Release, monotonic_now_ns, try_monotonic_now_ns};
 use rig_msgs::{
     Disturbance, EscFeedback, PlantState, ProcessRole, RecorderProgress, RunMode, Stamp, Stamped,
     TICK_PERIOD_NS, services,
@@ -49,12 +49,13 @@ struct Args {
     run: RunArgs,
 }
 
-/// Latest sample of one input and how long it has been missing.
+/// Latest sample of one input and when a fresh one last arrived.
 struct InputSlot<T> {
     peer: ProcessRole,
     current: Option<T>,
     held: Option<T>,
-    consecutive_misses: u64,
+    /// Wall time of the last input that arrived for its own tick.
+    last_fresh: Instant,
 }
 
 impl<T: Stamped + Copy> InputSlot<T> {
@@ -63,7 +64,7 @@ impl<T: Stamped + Copy> InputSlot<T> {
             peer,
             current: None,
             held: None,
-            consecutive_misses: 0,
+            last_fresh: Instant::now(),
         }
     }
 
@@ -73,6 +74,7 @@ impl<T: Stamped + Copy> InputSlot<T> {
         let received = sample.stamp().tick;
         if received == tick {
             self.current = Some(sample);
+            self.last_fresh = Instant::now();
         } else if received > tick {
             return Err(ProcessError::StaleInput {
                 peer: self.peer,
@@ -82,7 +84,26 @@ impl<T: Stamped + Copy> InputSlot<T> {
         }
         Ok(())
     }
+
+    /// Realtime: the producer is declared dead or stalled when no input of
+    /// its own tick has arrived for the peer timeout (wall time, so a plant
+    /// that is itself catching up does not blame its peers).
+    fn check_alive(&self, tick: u64) -> Result<(), ProcessError> {
+        if self.last_fresh.elapsed() >= REALTIME_PEER_TIMEOUT {
+            return Err(ProcessError::InputTimeout {
+                peer: self.peer,
+                tick,
+                waited_ms: REALTIME_PEER_TIMEOUT.as_millis() as u64,
+            });
+        }
+        Ok(())
+    }
 }
+
+/// Realtime: a tick whose release has already passed (the plant is catching
+/// up after a stall) still waits this long for its inputs, so the chain can
+/// answer instead of every catch-up tick missing.
+const REALTIME_MIN_INPUT_WAIT: Duration = Duration::from_micros(300);
 
 const ROLE: ProcessRole = ProcessRole::Plant;
 
@@ -150,7 +171,6 @@ fn tick_loop(
     let mut recorded_through: Option<u64> = None;
     let mut disturbance = InputSlot::<Disturbance>::new(ProcessRole::Disturbance);
     let mut feedback = InputSlot::<EscFeedback>::new(ProcessRole::EscBridge);
-    let realtime_miss_limit = REALTIME_PEER_TIMEOUT.as_nanos() as u64 / TICK_PERIOD_NS;
 
     for tick in 0..start.ticks {
         let release = match run.mode {
@@ -185,10 +205,10 @@ fn tick_loop(
                 // the spin, not in the tick.
                 early.wait_until_release(tick)?;
                 let release_ns = pacer.release_ns(tick);
-                let mut now_ns = monotonic_now_ns();
+                let mut now_ns = try_monotonic_now_ns()?;
                 while now_ns < release_ns {
                     std::hint::spin_loop();
-                    now_ns = monotonic_now_ns();
+                    now_ns = try_monotonic_now_ns()?;
                 }
                 Release {
                     release_ns,
@@ -210,8 +230,12 @@ fn tick_loop(
         let deadline = match run.mode {
             RunMode::Lockstep => started + shell.input_timeout(),
             RunMode::Realtime => {
-                let next_release_ns = pacer.release_ns(tick + 1);
-                started + Duration::from_nanos(next_release_ns.saturating_sub(monotonic_now_ns()))
+                let until_next_release = Duration::from_nanos(
+                    pacer
+                        .release_ns(tick + 1)
+                        .saturating_sub(monotonic_now_ns()),
+                );
+                started + until_next_release.max(REALTIME_MIN_INPUT_WAIT)
             }
         };
         loop {
@@ -227,47 +251,36 @@ fn tick_loop(
             if Instant::now() >= deadline {
                 break;
             }
-            shell.idle(started, deadline)?;
+            match run.mode {
+                RunMode::Lockstep => shell.idle(started, deadline)?,
+                // The answer is due within the tick: poll (an inbox wait
+                // would round up to the kernel's clock tick, 1–4 ms).
+                RunMode::Realtime => {
+                    shell.check_stop()?;
+                    std::thread::yield_now();
+                }
+            }
         }
 
         let (disturbance_now, feedback_now) = match (disturbance.current, feedback.current) {
-            (Some(d), Some(f)) => {
-                disturbance.consecutive_misses = 0;
-                feedback.consecutive_misses = 0;
-                (d, f)
-            }
+            (Some(d), Some(f)) => (d, f),
             (d, f) => {
-                let missing = if d.is_none() {
-                    disturbance.peer
-                } else {
-                    feedback.peer
-                };
                 if run.mode == RunMode::Lockstep {
+                    let missing = if d.is_none() {
+                        disturbance.peer
+                    } else {
+                        feedback.peer
+                    };
                     return Err(ProcessError::InputTimeout {
                         peer: missing,
                         tick,
                         waited_ms: shell.input_timeout().as_millis() as u64,
                     });
                 }
-                // Realtime miss: integrate with what we have.
-                if d.is_none() {
-                    disturbance.consecutive_misses += 1;
-                }
-                if f.is_none() {
-                    feedback.consecutive_misses += 1;
-                }
-                for (peer, misses) in [
-                    (disturbance.peer, disturbance.consecutive_misses),
-                    (feedback.peer, feedback.consecutive_misses),
-                ] {
-                    if misses >= realtime_miss_limit {
-                        return Err(ProcessError::InputTimeout {
-                            peer,
-                            tick,
-                            waited_ms: REALTIME_PEER_TIMEOUT.as_millis() as u64,
-                        });
-                    }
-                }
+                // Realtime miss: integrate with what we have, unless a
+                // producer has been silent for the peer timeout.
+                disturbance.check_alive(tick)?;
+                feedback.check_alive(tick)?;
                 let mut d = d.or(disturbance.held).unwrap_or_default();
                 let mut f = f.or(feedback.held).unwrap_or_else(|| EscFeedback {
                     rotor_speed_rad_s: state.rotor_speed_rad_s,
