@@ -653,6 +653,40 @@ impl ProcessTiming {
     }
 }
 
+/// The tick loop of a process that answers each input with one output:
+/// wait for input k from `peer`, compute, publish output k, wake the next
+/// process in the chain. Realtime skip-ahead is counted as misses.
+#[allow(clippy::too_many_arguments)]
+pub fn relay_loop<In, Out>(
+    shell: &Shell,
+    run: &ResolvedRun,
+    start: &RunControl,
+    role: ProcessRole,
+    (input, peer): (&Subscriber<Transport, In, ()>, ProcessRole),
+    (output, what): (&Publisher<Transport, Out, ()>, &str),
+    next: &Waker,
+    mut compute: impl FnMut(&In) -> Out,
+) -> Result<TimingReport, ProcessError>
+where
+    In: core::fmt::Debug + ZeroCopySend + Copy + Stamped + 'static,
+    Out: core::fmt::Debug + ZeroCopySend + Copy + 'static,
+{
+    let mut timing = ProcessTiming::new(run, start, role);
+    let mut tick = 0;
+    while tick < start.ticks {
+        let waiting_since = realtime::monotonic_now_ns();
+        let sample = shell.await_input(input, tick, peer)?;
+        timing.skipped(tick, sample.stamp().tick)?;
+        tick = sample.stamp().tick;
+        let release = timing.release(tick, waiting_since);
+        ipc::send(output, compute(&sample), what)?;
+        next.wake()?;
+        timing.record(tick, &release, realtime::monotonic_now_ns())?;
+        tick += 1;
+    }
+    Ok(timing.report())
+}
+
 /// Exit codes of the process binaries.
 pub mod exit {
     /// Every tick done.

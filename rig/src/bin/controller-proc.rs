@@ -4,10 +4,9 @@
 //! bridge. Event-driven; never paces itself.
 
 use clap::Parser;
-use rig::process::{ProcessTiming, RunArgs, run_process};
+use rig::process::{RunArgs, relay_loop, run_process};
 use rig::sim::build_controller;
-use rig_ipc::ipc::{self, CHAIN_BUFFER};
-use rig_ipc::realtime::monotonic_now_ns;
+use rig_ipc::ipc::CHAIN_BUFFER;
 use rig_msgs::{MotorCommand, PlantState, ProcessRole, services};
 
 // Counts every allocation so the run reports its tick loop's (zero).
@@ -44,21 +43,16 @@ fn main() -> std::process::ExitCode {
             Ok((controller, states, output, esc))
         },
         |shell, run, start, (mut controller, states, output, esc)| {
-            let mut timing = ProcessTiming::new(run, start, ROLE);
-            let mut tick = 0;
-            while tick < start.ticks {
-                let waiting_since = monotonic_now_ns();
-                let state = shell.await_input(&states, tick, ProcessRole::Plant)?;
-                timing.skipped(tick, state.stamp.tick)?;
-                tick = state.stamp.tick;
-                let release = timing.release(tick, waiting_since);
-                let command = controller.update_from_state(&state);
-                ipc::send(&output, command, "motor command")?;
-                esc.wake()?;
-                timing.record(tick, &release, monotonic_now_ns())?;
-                tick += 1;
-            }
-            Ok(timing.report())
+            relay_loop(
+                shell,
+                run,
+                start,
+                ROLE,
+                (&states, ProcessRole::Plant),
+                (&output, "motor command"),
+                &esc,
+                |state| controller.update_from_state(state),
+            )
         },
     )
 }

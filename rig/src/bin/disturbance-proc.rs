@@ -4,10 +4,9 @@
 //! deck), then wake the plant. Event-driven; never paces itself.
 
 use clap::Parser;
-use rig::process::{ProcessTiming, RunArgs, run_process};
+use rig::process::{RunArgs, relay_loop, run_process};
 use rig::sim::build_disturbance;
-use rig_ipc::ipc::{self, CHAIN_BUFFER};
-use rig_ipc::realtime::monotonic_now_ns;
+use rig_ipc::ipc::CHAIN_BUFFER;
 use rig_msgs::{Disturbance, PlantState, ProcessRole, services};
 
 // Counts every allocation so the run reports its tick loop's (zero).
@@ -42,21 +41,16 @@ fn main() -> std::process::ExitCode {
             Ok((model, states, output, plant))
         },
         |shell, run, start, (mut model, states, output, plant)| {
-            let mut timing = ProcessTiming::new(run, start, ROLE);
-            let mut tick = 0;
-            while tick < start.ticks {
-                let waiting_since = monotonic_now_ns();
-                let state = shell.await_input(&states, tick, ProcessRole::Plant)?;
-                timing.skipped(tick, state.stamp.tick)?;
-                tick = state.stamp.tick;
-                let release = timing.release(tick, waiting_since);
-                let disturbance = model.sample_for(&state);
-                ipc::send(&output, disturbance, "disturbance")?;
-                plant.wake()?;
-                timing.record(tick, &release, monotonic_now_ns())?;
-                tick += 1;
-            }
-            Ok(timing.report())
+            relay_loop(
+                shell,
+                run,
+                start,
+                ROLE,
+                (&states, ProcessRole::Plant),
+                (&output, "disturbance"),
+                &plant,
+                |state| model.sample_for(state),
+            )
         },
     )
 }

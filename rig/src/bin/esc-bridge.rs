@@ -7,10 +7,9 @@
 //! that is a zero RawCommand).
 
 use clap::Parser;
-use rig::process::{ProcessTiming, RunArgs, run_process};
+use rig::process::{RunArgs, relay_loop, run_process};
 use rig::sim::build_esc;
-use rig_ipc::ipc::{self, CHAIN_BUFFER};
-use rig_ipc::realtime::monotonic_now_ns;
+use rig_ipc::ipc::CHAIN_BUFFER;
 use rig_msgs::{EscFeedback, MotorCommand, ProcessRole, services};
 
 /// ESC backends.
@@ -54,33 +53,25 @@ fn main() -> std::process::ExitCode {
             Ok((bank, commands, output, plant))
         },
         |shell, run, start, (mut bank, commands, output, plant)| {
-            let mut timing = ProcessTiming::new(run, start, ROLE);
-            let mut tick = 0;
-            let outcome = (|| {
-                while tick < start.ticks {
-                    let waiting_since = monotonic_now_ns();
-                    let command = shell.await_input(&commands, tick, ProcessRole::Controller)?;
-                    timing.skipped(tick, command.stamp.tick)?;
-                    tick = command.stamp.tick;
-                    let release = timing.release(tick, waiting_since);
-                    let feedback = bank.update(&command);
-                    ipc::send(&output, feedback, "ESC feedback")?;
-                    plant.wake()?;
-                    timing.record(tick, &release, monotonic_now_ns())?;
-                    tick += 1;
-                }
-                Ok(())
-            })();
-            if let Err(error) = outcome {
+            let outcome = relay_loop(
+                shell,
+                run,
+                start,
+                ROLE,
+                (&commands, ProcessRole::Controller),
+                (&output, "ESC feedback"),
+                &plant,
+                |command| bank.update(command),
+            );
+            if outcome.is_err() {
                 // Failsafe on any failure or stop: the ESCs get a zero
                 // command before the bridge goes quiet (simulated bank: its
                 // motors spin down; CAN ESCs: a zero RawCommand, after which
                 // their own command timeout also fires).
-                eprintln!("esc-bridge: commanding zero at tick {tick}");
+                eprintln!("esc-bridge: commanding zero");
                 bank.update(&MotorCommand::default());
-                return Err(error);
             }
-            Ok(timing.report())
+            outcome
         },
     )
 }
