@@ -286,6 +286,44 @@ mod bench {
         RunArgsCli::parse_from(std::iter::once("rig".to_string()).chain(argv)).run
     }
 
+    /// `rig run` arguments of a benchmark run.
+    fn rig_argv(
+        scenario: &str,
+        id: u16,
+        spin_us: u64,
+        duration_s: f64,
+        extra: &[String],
+    ) -> Vec<String> {
+        let mut argv = vec![
+            scenario.to_string(),
+            "--rig-id".to_string(),
+            format!("bench{id}"),
+            "--duration-s".to_string(),
+            duration_s.to_string(),
+            "--spin-us".to_string(),
+            spin_us.to_string(),
+        ];
+        argv.extend_from_slice(extra);
+        argv
+    }
+
+    /// Runs the four-process rig and returns its timing.
+    fn launch_measured(
+        argv: Vec<String>,
+        out_dir: &Path,
+        telemetry: bool,
+    ) -> Result<RunTiming, Failure> {
+        let args = run_args(argv);
+        launch(LaunchOptions {
+            args: &args,
+            out_dir,
+            telemetry,
+            progress: None,
+        })
+        .map(|outcome| outcome.timing)
+        .map_err(|error| Failure::run_failed(error.to_string()))
+    }
+
     /// Runs the four roles of `chain-bench` and returns the plant's ticks/s.
     fn chain(transport: &str, id: u16, ticks: u64, spin_us: u64) -> Result<f64, Failure> {
         let binary = std::env::current_exe()
@@ -386,23 +424,12 @@ mod bench {
         // 2. The four-process rig, lockstep, recorder on, no CSV.
         let id = (std::process::id() % 1000) as u16;
         let scenario_arg = scenario_path.display().to_string();
-        let lockstep = run_args(vec![
-            scenario_arg.clone(),
-            "--rig-id".into(),
-            format!("bench{id}"),
-            "--duration-s".into(),
-            duration_s.to_string(),
-            "--spin-us".into(),
-            spin_us.to_string(),
-        ]);
-        let outcome = launch(LaunchOptions {
-            args: &lockstep,
-            out_dir: &out.join("lockstep"),
-            telemetry: false,
-            progress: None,
-        })
-        .map_err(|error| Failure::run_failed(error.to_string()))?;
-        let four_process = outcome.timing.ticks_per_s;
+        let lockstep = launch_measured(
+            rig_argv(&scenario_arg, id, spin_us, duration_s, &[]),
+            &out.join("lockstep"),
+            false,
+        )?;
+        let four_process = lockstep.ticks_per_s;
         eprintln!("four-process rig (iceoryx2, lockstep): {four_process:.0} ticks/s");
 
         // 3. The bare tick chain over iceoryx2 and over UDP loopback.
@@ -413,29 +440,12 @@ mod bench {
 
         // 4. Optional realtime soak.
         let realtime = if realtime_s > 0.0 {
-            let mut argv = vec![
-                scenario_arg,
-                "--rig-id".into(),
-                format!("bench{id}"),
-                "--mode".into(),
-                "realtime".into(),
-                "--duration-s".into(),
-                realtime_s.to_string(),
-                "--spin-us".into(),
-                spin_us.to_string(),
-            ];
+            let mut extra = vec!["--mode".to_string(), "realtime".to_string()];
             if let Some(priority) = sched_fifo {
-                argv.extend(["--sched-fifo".into(), priority.to_string()]);
+                extra.extend(["--sched-fifo".to_string(), priority.to_string()]);
             }
-            let args = run_args(argv);
-            let outcome = launch(LaunchOptions {
-                args: &args,
-                out_dir: &out.join("realtime"),
-                telemetry: true,
-                progress: None,
-            })
-            .map_err(|error| Failure::run_failed(error.to_string()))?;
-            Some(outcome.timing)
+            let argv = rig_argv(&scenario_arg, id, spin_us, realtime_s, &extra);
+            Some(launch_measured(argv, &out.join("realtime"), true)?)
         } else {
             None
         };

@@ -252,6 +252,26 @@ fn finish(mut child: Child, since: Instant, bound: Duration) -> (Output, Duratio
     }
 }
 
+/// Starts a run, waits until `victim` is running, sends it `sig`, and
+/// returns the launcher's exit code, stderr and how long it took after the
+/// signal (bounded: the test fails after 10 s).
+fn fault_run(
+    scenario: &Path,
+    out: &Path,
+    rig_id: &str,
+    extra: &[&str],
+    victim: &str,
+    sig: i32,
+) -> (Option<i32>, String, Duration) {
+    let child = spawn_run(scenario, out, rig_id, extra);
+    let pid = wait_running(victim, rig_id, out);
+    let signalled_at = Instant::now();
+    signal(pid, sig);
+    let (output, elapsed) = finish(child, signalled_at, Duration::from_secs(10));
+    let stderr = String::from_utf8_lossy(&output.stderr).into_owned();
+    (output.status.code(), stderr, elapsed)
+}
+
 fn signal(pid: i32, signal: i32) {
     // SAFETY: sending a signal to a pid we looked up; no memory involved.
     let result = unsafe { libc::kill(pid, signal) };
@@ -266,12 +286,15 @@ fn kill_9_of_each_process_is_diagnosed_and_the_next_run_starts_clean() {
     let scenario = long_scenario(&dir);
     for victim in PROCESSES {
         let out = dir.join(victim);
-        let child = spawn_run(&scenario, &out, &rig_id, &["--timeout-ms", "500"]);
-        let pid = wait_running(victim, &rig_id, &out);
-        signal(pid, libc::SIGKILL);
-        let (output, elapsed) = finish(child, Instant::now(), Duration::from_secs(10));
-        let stderr = String::from_utf8_lossy(&output.stderr);
-        assert_eq!(output.status.code(), Some(4), "{victim}: {stderr}");
+        let (code, stderr, elapsed) = fault_run(
+            &scenario,
+            &out,
+            &rig_id,
+            &["--timeout-ms", "500"],
+            victim,
+            libc::SIGKILL,
+        );
+        assert_eq!(code, Some(4), "{victim}: {stderr}");
         let headline = stderr
             .lines()
             .find(|line| line.starts_with("error: "))
@@ -315,18 +338,15 @@ fn a_stalled_process_is_named_within_its_timeout() {
         ("realtime", "controller-proc"),
     ] {
         let out = dir.join(mode);
-        let child = spawn_run(
+        let (code, stderr, elapsed) = fault_run(
             &scenario,
             &out,
             &rig_id,
             &["--mode", mode, "--timeout-ms", "300"],
+            victim,
+            libc::SIGSTOP,
         );
-        let pid = wait_running(victim, &rig_id, &out);
-        let stopped_at = Instant::now();
-        signal(pid, libc::SIGSTOP);
-        let (output, elapsed) = finish(child, stopped_at, Duration::from_secs(10));
-        let stderr = String::from_utf8_lossy(&output.stderr);
-        assert_eq!(output.status.code(), Some(4), "{mode}: {stderr}");
+        assert_eq!(code, Some(4), "{mode}: {stderr}");
         assert!(
             stderr.contains(&format!("error: {victim} stalled or failed at tick")),
             "{mode}: {stderr}"
