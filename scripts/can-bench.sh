@@ -5,6 +5,8 @@
 #    so the per-tick cost the CAN path adds is their difference;
 #  - the bus load a realtime run puts on a 1 Mbit/s bus (`rig can-load` on
 #    the bridge's --can-log), at the default esc.Status rate (100 Hz/ESC).
+#    The realtime run is slowed to 5 ms per 1 ms tick (--period-us 5000),
+#    which the VM can hold, and can-load scales its log back to real time.
 # Runs on the host's vcan0 or inside the VM of scripts/with-vcan.sh (where
 # everything is ~20x slower than on the host: compare the two numbers of
 # one run, not across machines).
@@ -33,12 +35,13 @@ for round in \$(seq 1 $rounds); do
         --can vcan0 --out "$out/can-\$round" >/dev/null
     echo "round \$round: lockstep without CAN \$(ticks_per_s "$out/nocan-\$round") ticks/s, through vcan \$(ticks_per_s "$out/can-\$round") ticks/s"
 done
-# Realtime with the limits raised for an emulated VM's stalls (the load
-# depends on frame counts per second, not on deadline quality).
-"$rig" run scenarios/hover-pulse.toml --mode realtime --duration-s 10 --rig-id bench \
-    --peer-timeout-ms 5000 --esc-offline-ms 5000 --spin-us 0 \
+# Realtime at 5 ms per tick, with the limits raised for an emulated VM's
+# stalls (the load depends on frame counts per simulated second, not on
+# deadline quality).
+"$rig" run scenarios/hover-pulse.toml --mode realtime --period-us 5000 --duration-s 10 \
+    --rig-id bench --peer-timeout-ms 5000 --esc-offline-ms 5000 --spin-us 0 \
     --can vcan0 --can-log "$out/realtime-can.log" --out "$out/realtime" >/dev/null
-"$rig" can-load "$out/realtime-can.log"
+"$rig" can-load --period-us 5000 "$out/realtime-can.log"
 EOF
 
 bash scripts/with-vcan.sh --rwdir "$out" -- bash "$out/inner.sh" | tee "$out/summary.txt"
@@ -59,25 +62,3 @@ print(f"median lockstep: without CAN {nocan:.0f} ticks/s ({1e6 / nocan:.1f} us/t
       f"through vcan {can:.0f} ticks/s ({1e6 / can:.1f} us/tick); "
       f"the CAN path adds {1e6 / can - 1e6 / nocan:.1f} us per tick ({nocan / can:.2f}x)")
 EOF
-# The VM cannot hold 1 kHz, so the measured RawCommand rate is low: scale
-# each data type's measured bits per frame to the rig's nominal rates
-# (RawCommand 1 frame at 1 kHz, esc.Status 3 frames at the emulator's 100 Hz
-# per ESC, which it keeps on its own clock, so measured = nominal).
-"$QUADRIG_PYTHON" - "$out/summary.txt" <<'PYEOF'
-import re, sys
-rows = {}
-for line in open(sys.argv[1]):
-    m = re.match(r"^(\d+) (.+?)\s+([\d.]+)\s+([\d.]+)%", line)
-    if m:
-        rows[m.group(2)] = (float(m.group(3)), float(m.group(4)))
-bits = {name: load / 100 * 1e6 / rate for name, (rate, load) in rows.items()}
-# Bridge: RawCommand every tick, SafetyState and ArmingStatus at 10 Hz.
-nominal = {"esc.RawCommand": 1000.0, "safety.ArmingStatus": 10.0, "ardupilot SafetyState": 10.0}
-total = 0.0
-for name, (rate, load) in rows.items():
-    rate = nominal.get(name, rate)
-    share = bits[name] * rate / 1e6
-    total += share
-    print(f"nominal {name}: {rate:.0f} frames/s x {bits[name]:.1f} bits = {100 * share:.2f} %")
-print(f"nominal bus load at 1 Mbit/s (exact stuffing): {100 * total:.2f} %")
-PYEOF

@@ -186,7 +186,12 @@ pub struct RunTiming {
     pub ticks: u64,
     pub wall_s: f64,
     pub ticks_per_s: f64,
+    /// Simulated time over wall time, as run.
     pub real_time_factor: f64,
+    /// Realtime: wall-clock µs between tick releases (`--period-us`; 1000
+    /// is real time). Absent in lockstep.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub period_us: Option<u64>,
     /// Samples lost between the processes and the recorder (realtime only;
     /// lockstep applies backpressure and loses nothing).
     pub recorder_dropped_ticks: u64,
@@ -499,6 +504,8 @@ fn start_emulator(
         run.mode.name().to_string(),
         "--status-rate-hz".to_string(),
         can.status_rate_hz.to_string(),
+        "--period-us".to_string(),
+        (run.period_ns / 1000).to_string(),
     ];
     let child = spawn_child("esc-sim", &sibling_binary("esc-sim"), &args_out, &log)?;
     let mut emulator = Emulator {
@@ -583,6 +590,18 @@ pub fn launch(options: LaunchOptions<'_>) -> Result<RunOutcome, LaunchError> {
     install_interrupt_handler();
     let can = options.can.cloned();
     let interface = can.as_ref().and_then(|can| can.can.can.clone());
+    if let Some(can) = &can
+        && !can.emulator
+        && run.period_ns != rig_msgs::TICK_PERIOD_NS
+    {
+        // Real motors do not slow down with the simulation.
+        eprintln!(
+            "rig: warning: --period-us {} with real ESCs (--no-esc-sim): their motors and \
+             timeouts run in real time, {:.1}× faster than the simulated time around them",
+            run.period_ns / 1000,
+            run.period_ns as f64 / rig_msgs::TICK_PERIOD_NS as f64
+        );
+    }
     let mut emulator = match (&can, &interface) {
         (Some(can), Some(interface)) if can.emulator => Some(start_emulator(
             &run,
@@ -1048,6 +1067,7 @@ fn supervise(
         wall_s,
         ticks_per_s: ticks as f64 / wall_s.max(1e-9),
         real_time_factor: ticks as f64 * rig_msgs::TICK_PERIOD_S / wall_s.max(1e-9),
+        period_us: (run.mode == RunMode::Realtime).then_some(run.period_ns / 1000),
         recorder_dropped_ticks: recorder.dropped_ticks,
         rerun,
         processes: processes

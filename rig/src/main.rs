@@ -30,6 +30,9 @@ struct Cli {
     command: Command,
 }
 
+// Parsed once per invocation and matched at once: the size of its largest
+// variant (`run`'s options) costs nothing worth a box.
+#[allow(clippy::large_enum_variant)]
 #[derive(Subcommand)]
 enum Command {
     /// Run a scenario in one process; writes telemetry.csv and metrics.json.
@@ -127,6 +130,11 @@ enum Command {
         /// Bus bit rate, bit/s.
         #[arg(long, default_value_t = 1_000_000, value_parser = clap::value_parser!(u64).range(10_000..=1_000_000))]
         bitrate: u64,
+        /// The log is of a realtime run slowed with `rig run --period-us P`
+        /// (1000..=20000): its time stamps are wall time, P µs per 1 ms tick,
+        /// so they are scaled by 1000/P and the load is the one at real time.
+        #[arg(long, default_value_t = 1000, value_parser = clap::value_parser!(u64).range(1000..=20_000))]
+        period_us: u64,
     },
     /// Compare on every scenario of a folder and regenerate the README's results section.
     Report {
@@ -744,7 +752,7 @@ mod bench {
     }
 }
 
-fn can_load(path: &Path, bitrate: u64) -> Result<(), Failure> {
+fn can_load(path: &Path, bitrate: u64, period_us: u64) -> Result<(), Failure> {
     use esc_bridge::busload::{bus_load, frame_bits};
     use esc_bridge::dronecan::{CanId, parse_candump_line};
     let text = std::fs::read_to_string(path)
@@ -758,7 +766,10 @@ fn can_load(path: &Path, bitrate: u64) -> Result<(), Failure> {
         let (timestamp_s, _, frame) = parse_candump_line(line)
             .with_context(|| format!("{}:{}: {line:?}", path.display(), number + 1))
             .map_err(Failure::input)?;
-        frames.push((timestamp_s, frame));
+        // Simulated time: every frame of a slowed run is sent on the
+        // simulation's clock (the bridge per tick, the emulated ESCs on
+        // theirs), so real time is the wall time compressed by the period.
+        frames.push((timestamp_s * 1000.0 / period_us as f64, frame));
     }
     let Some(load) = bus_load(&frames, bitrate as f64) else {
         return Err(Failure::input(anyhow::anyhow!(
@@ -786,8 +797,12 @@ fn can_load(path: &Path, bitrate: u64) -> Result<(), Failure> {
         entry.1 += u64::from(frame_bits(frame));
     }
     let capacity = bitrate as f64 * load.duration_s;
+    let slowed = match period_us {
+        1000 => String::new(),
+        _ => format!(" of real time (logged at {period_us} µs per 1 ms tick)"),
+    };
     println!(
-        "{}: {} frames over {:.3} s at {} bit/s",
+        "{}: {} frames over {:.3} s{slowed} at {} bit/s",
         path.display(),
         load.frames,
         load.duration_s,
@@ -1060,7 +1075,11 @@ fn execute(command: Command) -> Result<(), Failure> {
             out,
             readme,
         } => report(&scenarios, &out, &readme),
-        Command::CanLoad { log, bitrate } => can_load(&log, bitrate),
+        Command::CanLoad {
+            log,
+            bitrate,
+            period_us,
+        } => can_load(&log, bitrate, period_us),
         Command::Run {
             run,
             can,

@@ -36,6 +36,9 @@ pub const START_TIMEOUT: Duration = Duration::from_secs(30);
 /// (default of `--peer-timeout-ms`).
 pub const REALTIME_PEER_TIMEOUT: Duration = Duration::from_millis(100);
 
+/// Realtime: wall-clock period of real time, µs (default of `--period-us`).
+pub const REALTIME_PERIOD_US: u64 = rig_msgs::TICK_PERIOD_NS / 1000;
+
 /// Realtime: consumers stop sleeping this long before a tick's release and
 /// poll until this long after it, so the plant's state reaches them without
 /// an event wake-up. A timed sleep itself wakes 50–200 µs late on a VM
@@ -71,9 +74,17 @@ pub struct RunArgs {
     #[arg(long, default_value = "0")]
     pub rig_id: String,
     /// lockstep: as fast as possible, every tick waits for all inputs;
-    /// realtime: tick k released at t0 + k·1 ms.
+    /// realtime: tick k released at t0 + k·period (see `--period-us`).
     #[arg(long, value_enum, default_value = "lockstep")]
     pub mode: ModeArg,
+    /// Realtime: wall-clock time between tick releases, µs (1000..=20000).
+    /// The simulated tick stays 1 ms: 1000 is real time, more runs the rig
+    /// in slow motion with the same deadlines per tick (a real-time factor
+    /// of 1000/period), for a machine that cannot hold 1 kHz, such as an
+    /// emulated VM. Must be at most a fifth of `--peer-timeout-ms`, so a
+    /// healthy peer is never taken for a stalled one.
+    #[arg(long, default_value_t = REALTIME_PERIOD_US, value_parser = clap::value_parser!(u64).range(1000..=20_000))]
+    pub period_us: u64,
     /// Attitude law override: adrc, ladrc, pid or pid-weak.
     #[arg(long)]
     pub controller: Option<ControllerChoice>,
@@ -186,6 +197,11 @@ pub struct ResolvedRun {
     pub config_hash: u64,
     pub rig_id: String,
     pub input_timeout: Duration,
+    /// Realtime: wall-clock ns between tick releases ([`TICK_PERIOD_NS`]
+    /// at real time); lockstep: [`TICK_PERIOD_NS`], unused.
+    ///
+    /// [`TICK_PERIOD_NS`]: rig_msgs::TICK_PERIOD_NS
+    pub period_ns: u64,
     pub spin: Duration,
     pub realtime: RealtimeOptions,
     pub overrun: OverrunAction,
@@ -201,6 +217,18 @@ pub enum ResolveError {
     RigId(String),
     #[error("cannot serialise the resolved scenario for its hash: {0}")]
     Hash(String),
+    #[error(
+        "--period-us {period_us}: applies to --mode realtime only (lockstep runs as fast as it can)"
+    )]
+    PeriodInLockstep { period_us: u64 },
+    #[error(
+        "--period-us {period_us} with --peer-timeout-ms {peer_timeout_ms}: the peer timeout must be at least 5 periods ({} ms), or a healthy peer between two ticks looks stalled",
+        period_us.div_ceil(200)
+    )]
+    PeriodBeyondPeerTimeout {
+        period_us: u64,
+        peer_timeout_ms: u64,
+    },
 }
 
 impl RunArgs {
@@ -225,9 +253,30 @@ impl RunArgs {
             })?;
         }
         let mode = RunMode::from(self.mode);
+        let period_us = self.period_us;
+        match mode {
+            RunMode::Lockstep if period_us != REALTIME_PERIOD_US => {
+                return Err(ResolveError::PeriodInLockstep { period_us });
+            }
+            RunMode::Realtime if self.peer_timeout_ms * 1000 < 5 * period_us => {
+                return Err(ResolveError::PeriodBeyondPeerTimeout {
+                    period_us,
+                    peer_timeout_ms: self.peer_timeout_ms,
+                });
+            }
+            _ => {}
+        }
         let canonical =
             toml::to_string(&scenario).map_err(|error| ResolveError::Hash(error.to_string()))?;
-        let config_hash = config_hash(format!("{canonical}\nmode = {}\n", mode.name()).as_bytes());
+        // The period is part of a realtime run's identity: a process paced
+        // on another period would miss or idle through every tick. Real time
+        // hashes as before the option existed.
+        let period = match period_us {
+            REALTIME_PERIOD_US => String::new(),
+            _ => format!("period_us = {period_us}\n"),
+        };
+        let config_hash =
+            config_hash(format!("{canonical}\nmode = {}\n{period}", mode.name()).as_bytes());
         Ok(ResolvedRun {
             scenario,
             mode,
@@ -237,6 +286,7 @@ impl RunArgs {
                 RunMode::Lockstep => Duration::from_millis(self.timeout_ms),
                 RunMode::Realtime => Duration::from_millis(self.peer_timeout_ms),
             },
+            period_ns: period_us * 1000,
             spin: Duration::from_micros(self.spin_us),
             realtime: RealtimeOptions {
                 sched_fifo_priority: self.sched_fifo,
@@ -271,6 +321,8 @@ impl RunArgs {
             self.peer_timeout_ms.to_string(),
             "--spin-us".to_string(),
             self.spin_us.to_string(),
+            "--period-us".to_string(),
+            self.period_us.to_string(),
         ];
         if let Some(controller) = self.controller {
             args.extend(["--controller".to_string(), controller.to_string()]);
@@ -396,6 +448,8 @@ pub struct Shell {
     mode: RunMode,
     /// Realtime: CLOCK_MONOTONIC release of tick 0 (set by the start message).
     start_ns: std::cell::Cell<u64>,
+    /// Realtime: wall-clock ns between releases.
+    period_ns: u64,
     /// Ticks in the run (set by the start message): no valid input is stamped
     /// at or beyond it.
     ticks: std::cell::Cell<u64>,
@@ -418,6 +472,7 @@ impl Shell {
             spin: run.spin,
             mode: run.mode,
             start_ns: std::cell::Cell::new(0),
+            period_ns: run.period_ns,
             ticks: std::cell::Cell::new(0),
         };
         Ok(shell)
@@ -508,7 +563,7 @@ impl Shell {
     /// shortly before it, then yield-poll for the spin budget (an event
     /// wake-up costs tens of µs, a poll ~1 µs), then sleep again.
     fn idle_realtime(&self, tick: u64, until: Instant) -> Result<(), ProcessError> {
-        let release_ns = release_of(self.start_ns.get(), tick);
+        let release_ns = release_of(self.start_ns.get(), tick, self.period_ns);
         let now_ns = realtime::monotonic_now_ns();
         let spin_ns = self.spin.as_nanos() as u64;
         // With no spin budget (`--spin-us 0`, e.g. under SCHED_FIFO where
@@ -576,7 +631,7 @@ impl Shell {
                     RunMode::Realtime => {
                         let elapsed_ns =
                             realtime::monotonic_now_ns().saturating_sub(self.start_ns.get());
-                        (elapsed_ns / rig_msgs::TICK_PERIOD_NS + 2).min(self.ticks.get())
+                        (elapsed_ns / self.period_ns + 2).min(self.ticks.get())
                     }
                 };
                 if received >= reachable {
@@ -615,13 +670,13 @@ impl Shell {
 
 /// Realtime release of `tick` (saturating: a nonsense start time from a
 /// peer cannot overflow).
-fn release_of(start_ns: u64, tick: u64) -> u64 {
-    start_ns.saturating_add(tick.saturating_mul(rig_msgs::TICK_PERIOD_NS))
+fn release_of(start_ns: u64, tick: u64, period_ns: u64) -> u64 {
+    start_ns.saturating_add(tick.saturating_mul(period_ns))
 }
 
 /// Per-process timing of the tick loop.
 ///
-/// Release of tick k: realtime, the absolute release t0 + k·1 ms; lockstep,
+/// Release of tick k: realtime, the absolute release t0 + k·period; lockstep,
 /// the moment the process started waiting for tick k's input (so "lateness"
 /// is the time spent blocked on the chain). Execution: from having the input
 /// to handing the output to IPC (relays; the plant: to the end of its
@@ -630,6 +685,7 @@ pub struct ProcessTiming {
     role: ProcessRole,
     mode: RunMode,
     start_ns: u64,
+    period_ns: u64,
     stats: TimingStats,
     first_miss_tick: Option<u64>,
     /// Process allocation count at tick [`ALLOCATION_WARMUP_TICKS`] (steady
@@ -646,6 +702,7 @@ impl ProcessTiming {
             role,
             mode: run.mode,
             start_ns: start.start_monotonic_ns,
+            period_ns: run.period_ns,
             stats: TimingStats::new(run.overrun, run.grace_ticks),
             first_miss_tick: None,
             allocations_at_warmup: None,
@@ -657,7 +714,7 @@ impl ProcessTiming {
         let woke_ns = realtime::monotonic_now_ns();
         let release_ns = match self.mode {
             RunMode::Lockstep => waiting_since_ns,
-            RunMode::Realtime => release_of(self.start_ns, tick),
+            RunMode::Realtime => release_of(self.start_ns, tick, self.period_ns),
         };
         Release {
             release_ns,
@@ -679,7 +736,7 @@ impl ProcessTiming {
         let period_ns = match self.mode {
             // No deadlines in lockstep.
             RunMode::Lockstep => u64::MAX / 2,
-            RunMode::Realtime => rig_msgs::TICK_PERIOD_NS,
+            RunMode::Realtime => self.period_ns,
         };
         if done_ns > release.release_ns.saturating_add(period_ns) {
             self.first_miss_tick.get_or_insert(tick);
@@ -876,6 +933,17 @@ mod tests {
         assert_ne!(base, hash(&["--seed", "7"]));
         assert_ne!(base, hash(&["--controller", "pid"]));
         assert_ne!(base, hash(&["--mode", "realtime"]));
+        // A realtime process paced on another period would miss or idle
+        // through every tick; real time hashes as without the option.
+        let realtime = hash(&["--mode", "realtime"]);
+        assert_eq!(
+            realtime,
+            hash(&["--mode", "realtime", "--period-us", "1000"])
+        );
+        assert_ne!(
+            realtime,
+            hash(&["--mode", "realtime", "--period-us", "5000"])
+        );
     }
 
     #[test]
@@ -890,6 +958,8 @@ mod tests {
             "3",
             "--mode",
             "realtime",
+            "--period-us",
+            "2500",
         ])
         .run;
         let mut argv = vec!["process".to_string()];
@@ -900,6 +970,7 @@ mod tests {
             child.resolve().unwrap().config_hash
         );
         assert_eq!(child.grace_ticks, parent.grace_ticks);
+        assert_eq!(child.resolve().unwrap().period_ns, 2_500_000);
     }
 
     #[test]

@@ -158,3 +158,100 @@ fn compare_writes_table_and_figure() {
     assert_eq!(&png[..8], b"\x89PNG\r\n\x1a\n", "not a PNG");
     let _ = std::fs::remove_dir_all(dir);
 }
+
+#[test]
+fn period_us_outside_realtime_or_beyond_the_peer_timeout_is_refused() {
+    let dir = scratch_dir("period-us");
+    let scenario = scenario_path("hover-pulse");
+    let out = dir.join("run");
+    let run = |extra: &[&str]| {
+        let mut args = vec![
+            "run",
+            scenario.to_str().unwrap(),
+            "--out",
+            out.to_str().unwrap(),
+            "--rig-id",
+            "period_us_refused",
+        ];
+        args.extend_from_slice(extra);
+        rig(&args)
+    };
+    // Each is refused before anything starts.
+    assert_clean_failure(
+        &run(&["--period-us", "4000"]),
+        2,
+        "--period-us 4000: applies to --mode realtime only",
+    );
+    assert_clean_failure(
+        &run(&[
+            "--mode",
+            "realtime",
+            "--period-us",
+            "20000",
+            "--peer-timeout-ms",
+            "50",
+        ]),
+        2,
+        "the peer timeout must be at least 5 periods (100 ms)",
+    );
+    let output = run(&["--mode", "realtime", "--period-us", "30000"]);
+    let stderr = String::from_utf8_lossy(&output.stderr);
+    assert_eq!(output.status.code(), Some(2), "{stderr}");
+    assert!(stderr.contains("30000 is not in 1000..=20000"), "{stderr}");
+    assert!(!out.exists(), "a refused run wrote {}", out.display());
+    // The emulated ESCs take the same period, in realtime only.
+    let output = std::process::Command::new(rig_tests::rig_binary().with_file_name("esc-sim"))
+        .args([scenario.to_str().unwrap(), "--can", "vcan0"])
+        .args(["--period-us", "4000"])
+        .output()
+        .expect("run esc-sim");
+    let stderr = String::from_utf8_lossy(&output.stderr);
+    assert_eq!(output.status.code(), Some(2), "{stderr}");
+    assert_eq!(
+        stderr.trim(),
+        "esc-sim: error: --period-us 4000: applies to --mode realtime only (lockstep answers each command at once)"
+    );
+    let _ = std::fs::remove_dir_all(dir);
+}
+
+#[test]
+fn can_load_scales_a_slowed_log_to_real_time() {
+    let dir = scratch_dir("can-load");
+    let log = dir.join("slowed.log");
+    // 11 RawCommand frames (priority 16, node 10), one per tick of a run at
+    // 5000 µs per tick: 50 ms of wall time, 10 ms of simulated time.
+    let id = (16u32 << 24) | (1030 << 8) | 10;
+    let text: String = (0..11)
+        .map(|tick| {
+            format!(
+                "({:.6}) vcan0 {id:08X}#00000000C0\n",
+                100.0 + 0.005 * tick as f64
+            )
+        })
+        .collect();
+    std::fs::write(&log, text).unwrap();
+    let rate = |extra: &[&str]| -> f64 {
+        let mut args = vec!["can-load", log.to_str().unwrap()];
+        args.extend_from_slice(extra);
+        let output = rig(&args);
+        let stdout = String::from_utf8_lossy(&output.stdout);
+        assert!(
+            output.status.success(),
+            "{stdout}{}",
+            String::from_utf8_lossy(&output.stderr)
+        );
+        let line = stdout
+            .lines()
+            .find(|line| line.starts_with("1030 esc.RawCommand"))
+            .unwrap_or_else(|| panic!("no RawCommand row: {stdout}"));
+        line.split_whitespace().nth(2).unwrap().parse().unwrap()
+    };
+    let wall = rate(&[]);
+    let real_time = rate(&["--period-us", "5000"]);
+    assert!((wall - 220.0).abs() < 1e-6, "{wall} frames/s");
+    assert!(
+        (real_time - 5.0 * wall).abs() < 1e-6,
+        "{real_time} frames/s"
+    );
+    let _ = std::fs::remove_dir_all(dir);
+}

@@ -117,20 +117,47 @@ fn two_lockstep_runs_are_identical() {
 
 #[test]
 fn realtime_matches_lockstep_until_its_first_deadline_miss() {
+    let timing = realtime_against_lockstep("realtime", None, &[]);
+    assert_eq!(timing["period_us"].as_u64(), Some(1000), "{timing}");
+}
+
+#[test]
+fn a_slowed_realtime_run_keeps_its_period_and_matches_lockstep() {
+    // `--period-us` slows the wall clock only: the same 1 ms ticks, the
+    // same telemetry, released every 4 ms (2 s of it: 8 s of wall time).
+    let timing = realtime_against_lockstep("realtime_slowed", Some("2"), &["--period-us", "4000"]);
+    assert_eq!(timing["period_us"].as_u64(), Some(4000), "{timing}");
+    let ticks = timing["ticks"].as_u64().unwrap();
+    let wall_s = timing["wall_s"].as_f64().unwrap();
+    // The last release is (ticks − 1) periods after the first: a bound the
+    // pacing cannot beat, however fast the machine.
+    assert!(
+        wall_s >= (ticks - 1) as f64 * 4e-3,
+        "{ticks} ticks in {wall_s} s at 4 ms per tick"
+    );
+}
+
+/// Runs hover-step (for `duration_s`, default its own) in realtime with
+/// `extra`, compares its telemetry with the in-process run up to the first
+/// deadline miss (all of it without one) and returns `timing.json`.
+fn realtime_against_lockstep(
+    test: &str,
+    duration_s: Option<&str>,
+    extra: &[&str],
+) -> serde_json::Value {
     let _serial = serial();
-    let rig_id = unique_rig_id("realtime");
-    let dir = scratch_dir("realtime");
+    let rig_id = unique_rig_id(test);
+    let dir = scratch_dir(test);
     let scenario = scenario_path("hover-step");
-    let expected = sim_telemetry(&scenario, &dir.join("sim"), &[]);
+    let duration: Vec<&str> = duration_s.map_or(vec![], |s| vec!["--duration-s", s]);
+    let expected = sim_telemetry(&scenario, &dir.join("sim"), &duration);
     let out = dir.join("rt");
     // A scheduling gap of the CI machine is a miss here, not the end of the
     // run: stall detection has its own test below.
-    let output = run(
-        &scenario,
-        &out,
-        &rig_id,
-        &["--mode", "realtime", "--peer-timeout-ms", "5000"],
-    );
+    let mut args = vec!["--mode", "realtime", "--peer-timeout-ms", "5000"];
+    args.extend_from_slice(&duration);
+    args.extend_from_slice(extra);
+    let output = run(&scenario, &out, &rig_id, &args);
     assert_success(&output);
     let timing = timing(&out);
     assert_eq!(timing["mode"], "realtime");
@@ -163,6 +190,7 @@ fn realtime_matches_lockstep_until_its_first_deadline_miss() {
     }
     remove_rig_files(&rig_id);
     let _ = std::fs::remove_dir_all(dir);
+    timing
 }
 
 /// A scenario long enough that a test can act on a running rig.

@@ -422,6 +422,16 @@ fn issue_4_vcan_lockstep_helix_is_bit_identical_to_the_run_without_can() {
     lockstep_matches_run_without_can("helix", "6");
 }
 
+/// Wall-clock µs per 1 ms tick in the realtime vcan tests.
+///
+/// The emulated VM (QEMU without KVM, 2 vCPUs for six processes) cannot
+/// hold 1 kHz: measured there, the CAN path alone adds 1.7 ms per tick in
+/// lockstep, and a realtime run at real time fell behind from the first
+/// tick (5900 of 6000 ticks missed, the plant 2 s late by the end, helix
+/// 15.7 m off). At 5 ms per tick the same run misses about 3 % of its
+/// deadlines, and tracks as in lockstep.
+const VM_PERIOD_US: u64 = 5000;
+
 fn realtime_flies(name: &str) {
     let _serial = serial();
     require_bus();
@@ -430,6 +440,7 @@ fn realtime_flies(name: &str) {
     let scenario = scenario_path(name);
     sim_telemetry(&scenario, &dir.join("sim"), &["--duration-s", "6"]);
     let out = dir.join("can");
+    let period_us = VM_PERIOD_US.to_string();
     let output = run_can(
         &scenario,
         &out,
@@ -437,6 +448,8 @@ fn realtime_flies(name: &str) {
         &[
             "--mode",
             "realtime",
+            "--period-us",
+            &period_us,
             "--duration-s",
             "6",
             // The emulated VM these tests run in stalls for tens of ms at a
@@ -457,7 +470,8 @@ fn realtime_flies(name: &str) {
     assert_success(&output, "rig run --can --mode realtime");
     // Bus load at 1 Mbit/s of what the bridge saw (RawCommand at 1 kHz,
     // Status at 100 Hz per ESC, heartbeats): within the 40 % budget even
-    // with worst-case bit stuffing.
+    // with worst-case bit stuffing. The log's time stamps are wall time, so
+    // the load of the slowed run is scaled back to real time.
     let text = std::fs::read_to_string(dir.join("bridge-can.log")).unwrap();
     let frames: Vec<(f64, CanFrame)> = text
         .lines()
@@ -467,25 +481,26 @@ fn realtime_flies(name: &str) {
         })
         .collect();
     let load = esc_bridge::busload::bus_load(&frames, 1e6).expect("frames");
+    let slowdown = VM_PERIOD_US as f64 / 1000.0;
+    let (exact, worst_case) = (load.exact * slowdown, load.worst_case * slowdown);
     eprintln!(
-        "{name}: bus load at 1 Mbit/s: {:.1} % exact, {:.1} % worst case ({} frames in {:.2} s)",
-        100.0 * load.exact,
-        100.0 * load.worst_case,
+        "{name}: bus load at 1 Mbit/s at real time: {:.1} % exact, {:.1} % worst case ({} frames in {:.2} s wall)",
+        100.0 * exact,
+        100.0 * worst_case,
         load.frames,
         load.duration_s
     );
-    assert!(load.worst_case <= 0.40, "{load:?}");
+    assert!(worst_case <= 0.40, "{load:?} ×{slowdown}");
     let metrics = |dir: &Path| -> serde_json::Value {
         serde_json::from_str(&std::fs::read_to_string(dir.join("metrics.json")).unwrap()).unwrap()
     };
     let (realtime, reference) = (metrics(&out), metrics(&dir.join("sim")));
-    // It stays in the air. How well it tracks is not asserted here: in
-    // realtime the world does not wait, and the emulated VM these tests run
-    // in stalls for up to hundreds of ms, during which the plant flies on
-    // stale commands. CI runs saw 0.5 m and, once, 4.0 m of y RMSE in
-    // hover-pulse (a stall during its roll-torque pulse tilts it, and it
-    // flies sideways until the loop has it again), with the loop intact.
-    // A crash or a diverging loop shows as ground contact or tens of metres.
+    // It flies as in lockstep. A VM stall still delays some ticks, and the
+    // plant then flies a tick or a few on held commands, so the telemetry
+    // is not identical; at 5 ms per tick a 50 ms stall is 10 ms of
+    // simulated time, which moves the vehicle by well under a centimetre
+    // (the VM measured 0.4 mm on helix). 5 cm catches a loop that is not
+    // closed through CAN at the tick rate.
     assert!(
         realtime["touchdown"].is_null(),
         "{name}: touched down in realtime through CAN: {}",
@@ -494,9 +509,9 @@ fn realtime_flies(name: &str) {
     for axis in ["x", "y", "z"] {
         let got = realtime[axis]["rmse_m"].as_f64().unwrap();
         let lockstep = reference[axis]["rmse_m"].as_f64().unwrap();
-        eprintln!("{name}: {axis} RMSE {got:.3} m in realtime, {lockstep:.4} m in lockstep");
+        eprintln!("{name}: {axis} RMSE {got:.4} m in realtime, {lockstep:.4} m in lockstep");
         assert!(
-            got < 10.0,
+            (got - lockstep).abs() < 0.05,
             "{name}: {axis} RMSE {got} m through CAN in realtime (lockstep: {lockstep} m)"
         );
     }
@@ -526,8 +541,21 @@ fn realtime_flies(name: &str) {
         out_of_sequence <= 2 * 4 + 2 * overflowed,
         "{out_of_sequence} frames out of sequence with {overflowed} lost to overflow: {link}"
     );
+    // Paced on the slowed period: tick 5999 cannot be released before
+    // 5999 periods after tick 0, and the emulated ESCs keep the same clock.
+    assert_eq!(timing["period_us"].as_u64(), Some(VM_PERIOD_US), "{timing}");
+    let wall_s = timing["wall_s"].as_f64().unwrap();
+    assert!(
+        wall_s >= 5999.0 * VM_PERIOD_US as f64 * 1e-6,
+        "{wall_s} s wall"
+    );
     let esc_sim = std::fs::read_to_string(out.join("logs/esc-sim.log")).unwrap();
-    assert!(esc_sim.contains("realtime mode"), "{esc_sim}");
+    assert!(
+        esc_sim.contains(&format!(
+            "realtime mode, slowed (a 1 ms tick every {VM_PERIOD_US} µs)"
+        )),
+        "{esc_sim}"
+    );
 }
 
 #[test]

@@ -48,6 +48,11 @@ struct Args {
     /// lockstep: answer each RawCommand at once; realtime: own 1 kHz clock.
     #[arg(long, value_enum, default_value = "lockstep")]
     mode: ModeArg,
+    /// Realtime: wall-clock µs per emulated 1 ms tick (1000..=20000; 1000 is
+    /// real time), the rig's `--period-us`. Status rate and command timeout
+    /// are in emulated time, so they slow down with it.
+    #[arg(long, default_value_t = 1000, value_parser = clap::value_parser!(u64).range(1000..=20_000))]
+    period_us: u64,
     /// Number of ESC nodes (1..=20); ESC i has ESC index i.
     #[arg(long, default_value_t = 4, value_parser = clap::value_parser!(u8).range(1..=20))]
     escs: u8,
@@ -94,11 +99,19 @@ fn install_stop_handler() {
 struct Resolved {
     emulator: EmulatorConfig,
     mode: ModeArg,
+    /// Wall-clock ns per emulated tick.
+    period_ns: u64,
     deadline: Option<Instant>,
 }
 
 fn resolve(args: &Args) -> anyhow::Result<Resolved> {
     let scenario = Scenario::load(&args.scenario)?;
+    if matches!(args.mode, ModeArg::Lockstep) && args.period_us != 1000 {
+        bail!(
+            "--period-us {}: applies to --mode realtime only (lockstep answers each command at once)",
+            args.period_us
+        );
+    }
     if args.status_rate_hz == 0 || 1000 % args.status_rate_hz != 0 {
         bail!(
             "--status-rate-hz {}: must divide 1000 (1, 2, 4, 5, 8, 10, 20, 25, 40, 50, 100, 125, 200, 250, 500, 1000)",
@@ -141,6 +154,7 @@ fn resolve(args: &Args) -> anyhow::Result<Resolved> {
             require_arming: !args.no_arming,
         },
         mode: args.mode,
+        period_ns: args.period_us * 1000,
         deadline,
     })
 }
@@ -181,8 +195,13 @@ fn serve(args: &Args, resolved: Resolved) -> anyhow::Result<()> {
         config.first_node_id,
         usize::from(config.first_node_id) + config.esc_count - 1,
         match resolved.mode {
-            ModeArg::Lockstep => "lockstep",
-            ModeArg::Realtime => "realtime",
+            ModeArg::Lockstep => "lockstep mode".to_string(),
+            ModeArg::Realtime if resolved.period_ns == TICK_PERIOD_NS =>
+                "realtime mode".to_string(),
+            ModeArg::Realtime => format!(
+                "realtime mode, slowed (a 1 ms tick every {} µs)",
+                resolved.period_ns / 1000
+            ),
         },
         1000 / config.status_period_ticks,
         config.command_timeout_ticks
@@ -235,9 +254,10 @@ fn run(
     resolved: &Resolved,
 ) -> anyhow::Result<()> {
     let started_ns = realtime::monotonic_now_ns();
-    let pacer = Pacer::new(started_ns, TICK_PERIOD_NS);
-    // Wall ticks since start: the emulator's clock for timeouts.
-    let wall_tick = || (realtime::monotonic_now_ns() - started_ns) / TICK_PERIOD_NS;
+    let pacer = Pacer::new(started_ns, resolved.period_ns);
+    // Emulated ticks since start, on the wall clock: the emulator's clock
+    // for timeouts (one tick per period; lockstep is always at real time).
+    let wall_tick = || (realtime::monotonic_now_ns() - started_ns) / resolved.period_ns;
     let now_us = || realtime::monotonic_now_ns() / 1000;
     let mut next_step_tick = 0u64;
     let mut timeouts_reported = 0;

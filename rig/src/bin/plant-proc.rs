@@ -24,7 +24,7 @@ use rig_ipc::ipc::{Transport, Waker};
 use rig_ipc::realtime::{Pacer, Release, monotonic_now_ns, try_monotonic_now_ns};
 use rig_msgs::{
     Disturbance, EscFeedback, PlantState, ProcessRole, RecorderProgress, RunMode, Stamp, Stamped,
-    TICK_PERIOD_NS, TickTiming, services,
+    TickTiming, services,
 };
 use rig_msgs::{RunControl, TimingReport};
 
@@ -154,7 +154,7 @@ fn tick_loop(
         wake_disturbance,
         wake_controller,
     } = built;
-    let pacer = Pacer::new(start.start_monotonic_ns, TICK_PERIOD_NS);
+    let pacer = Pacer::new(start.start_monotonic_ns, run.period_ns);
     // No margin without a spin budget (see `--spin-us`).
     let early_ns = if run.spin.is_zero() {
         0
@@ -163,7 +163,7 @@ fn tick_loop(
     };
     let early = Pacer::new(
         start.start_monotonic_ns.saturating_sub(early_ns),
-        TICK_PERIOD_NS,
+        run.period_ns,
     );
     let mut timing = ProcessTiming::new(run, start, ROLE);
     let mut recorded_through: Option<u64> = None;
