@@ -1,6 +1,10 @@
 //! `rig run`: the multi-process rig.
 //!
-//! The launcher cleans what crashed runs of this rig id left behind, opens
+//! The launcher takes the rig id's lock (an `flock` on
+//! `/dev/shm/rig_<id>_launcher.lock`, held for the whole run and released by
+//! the kernel however the launcher ends, `kill -9` included, so two
+//! launchers started at the same instant cannot both pass the in-use check),
+//! cleans what crashed runs of this rig id left behind, opens
 //! every service, spawns `plant-proc`, `disturbance-proc`,
 //! `controller-proc` and `esc-bridge` (each in its own process group, so a
 //! Ctrl-C reaches only the launcher, which then stops them in order), waits
@@ -97,6 +101,18 @@ pub enum LaunchError {
         rig_id: String,
         alive: usize,
         prefix: String,
+    },
+    #[error(
+        "rig id `{rig_id}` is in use: another launcher holds {} (another `rig run --rig-id {rig_id}`?)",
+        path.display()
+    )]
+    RigLocked { rig_id: String, path: PathBuf },
+    #[error("cannot lock rig id `{rig_id}` with {}: {source}", path.display())]
+    Lock {
+        rig_id: String,
+        path: PathBuf,
+        #[source]
+        source: std::io::Error,
     },
     #[error("cannot start {process} ({path}): {source}")]
     Spawn {
@@ -542,10 +558,50 @@ fn start_emulator(
     }
 }
 
+/// The lock file of rig `rig_id`: under the rig's prefix in `/dev/shm`, so
+/// whatever removes the rig's shared-memory files removes it too.
+pub fn rig_lock_path(rig_id: &str) -> PathBuf {
+    PathBuf::from(format!("/dev/shm/{}launcher.lock", ipc::rig_prefix(rig_id)))
+}
+
+/// Takes rig `rig_id`'s lock without waiting; held while the file lives.
+///
+/// The file is never removed: unlinking a lock file lets a third launcher
+/// lock a new file while a second still holds the old one.
+fn lock_rig(rig_id: &str) -> Result<File, LaunchError> {
+    use std::os::fd::AsRawFd;
+    let path = rig_lock_path(rig_id);
+    let lock_error = |source| LaunchError::Lock {
+        rig_id: rig_id.to_string(),
+        path: path.clone(),
+        source,
+    };
+    let file = std::fs::OpenOptions::new()
+        .create(true)
+        .truncate(false)
+        .write(true)
+        .open(&path)
+        .map_err(lock_error)?;
+    // SAFETY: flock on a descriptor owned by `file`, which outlives the call.
+    if unsafe { libc::flock(file.as_raw_fd(), libc::LOCK_EX | libc::LOCK_NB) } != 0 {
+        let error = std::io::Error::last_os_error();
+        if error.raw_os_error() == Some(libc::EWOULDBLOCK) {
+            return Err(LaunchError::RigLocked {
+                rig_id: rig_id.to_string(),
+                path,
+            });
+        }
+        return Err(lock_error(error));
+    }
+    Ok(file)
+}
+
 /// Launches, runs and reaps the four processes.
 pub fn launch(options: LaunchOptions<'_>) -> Result<RunOutcome, LaunchError> {
     let run = options.args.resolve()?;
     let config = ipc::rig_config(&run.rig_id)?;
+    // Held until this function returns, after every child is reaped.
+    let _rig_lock = lock_rig(&run.rig_id)?;
     let cleaned = ipc::cleanup_dead_nodes(&config)?;
     if cleaned > 0 {
         eprintln!(

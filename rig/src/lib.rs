@@ -16,3 +16,48 @@ pub mod telemetry;
 
 pub use scenario::Scenario;
 pub use sim::{Simulation, TickRecord};
+
+/// An error and its causes as one line, `outer: cause: …`, leaving out a
+/// cause whose text the line already holds: many errors print their source
+/// in their own message and also return it from `source()`, and `{:#}`
+/// would print it twice.
+pub fn error_line(error: &anyhow::Error) -> String {
+    let mut line = error.to_string();
+    for cause in error.chain().skip(1) {
+        let text = cause.to_string();
+        if !line.contains(&text) {
+            line.push_str(": ");
+            line.push_str(&text);
+        }
+    }
+    line
+}
+
+#[cfg(test)]
+mod tests {
+    #[derive(Debug, thiserror::Error)]
+    #[error("cannot read {path}: {source}")]
+    struct Read {
+        path: &'static str,
+        #[source]
+        source: std::io::Error,
+    }
+
+    #[test]
+    fn error_line_prints_each_cause_once() {
+        let io = std::io::Error::new(std::io::ErrorKind::NotFound, "no such file");
+        let error = anyhow::Error::new(Read {
+            path: "a.toml",
+            source: io,
+        });
+        assert_eq!(
+            super::error_line(&error),
+            "cannot read a.toml: no such file"
+        );
+        let error = error.context("loading the scenario");
+        assert_eq!(
+            super::error_line(&error),
+            "loading the scenario: cannot read a.toml: no such file"
+        );
+    }
+}

@@ -1033,7 +1033,7 @@ fn main() -> ExitCode {
     match execute(Cli::parse().command) {
         Ok(()) => ExitCode::SUCCESS,
         Err(failure) => {
-            eprintln!("error: {:#}", failure.error);
+            eprintln!("error: {}", rig::error_line(&failure.error));
             ExitCode::from(failure.code)
         }
     }

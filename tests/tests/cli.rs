@@ -18,6 +18,15 @@ fn assert_clean_failure(output: &Output, code: i32, needle: &str) {
     assert_eq!(lines.len(), 1, "expected one error line, got: {stderr}");
     assert!(lines[0].starts_with("error: "), "{stderr}");
     assert!(lines[0].contains(needle), "`{needle}` not in: {stderr}");
+    // Each cause once (an error that prints its source and also returns it
+    // from `source()` once showed up twice).
+    let parts: Vec<&str> = lines[0].split(": ").collect();
+    for (index, part) in parts.iter().enumerate() {
+        assert!(
+            part.len() < 8 || !parts[index + 1..].contains(part),
+            "`{part}` repeated in: {stderr}"
+        );
+    }
 }
 
 #[test]

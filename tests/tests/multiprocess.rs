@@ -447,3 +447,49 @@ fn a_rig_id_in_use_is_refused_and_ctrl_c_stops_cleanly() {
     remove_rig_files(&rig_id);
     let _ = std::fs::remove_dir_all(dir);
 }
+
+#[test]
+fn issue_3_a_rig_id_locked_by_a_starting_launcher_is_refused() {
+    use std::os::fd::AsRawFd;
+    let _serial = serial();
+    let rig_id = unique_rig_id("locked");
+    let dir = scratch_dir("locked");
+    let scenario = scenario_path("hover-pulse");
+    // A launcher between its in-use check and its first node: it holds the
+    // rig's lock and nothing else of the rig exists yet, so only the lock
+    // tells a second launcher (review of issue 3: two launchers started at
+    // the same instant could both pass the live-node check).
+    let path = rig::launch::rig_lock_path(&rig_id);
+    let held = std::fs::File::create(&path).unwrap();
+    // SAFETY: flock on a descriptor owned by `held`.
+    let locked = unsafe { libc::flock(held.as_raw_fd(), libc::LOCK_EX | libc::LOCK_NB) };
+    assert_eq!(locked, 0, "cannot lock {}", path.display());
+    let refused = run(
+        &scenario,
+        &dir.join("refused"),
+        &rig_id,
+        &["--duration-s", "1.5"],
+    );
+    let stderr = String::from_utf8_lossy(&refused.stderr);
+    assert_eq!(refused.status.code(), Some(4), "{stderr}");
+    assert!(
+        stderr.contains(&format!(
+            "rig id `{rig_id}` is in use: another launcher holds"
+        )),
+        "{stderr}"
+    );
+    assert_nothing_left(&rig_id);
+    // Released (as the kernel does when a launcher exits or is killed): the
+    // next run starts.
+    drop(held);
+    let output = run(
+        &scenario,
+        &dir.join("run"),
+        &rig_id,
+        &["--duration-s", "1.5"],
+    );
+    assert_success(&output);
+    remove_rig_files(&rig_id);
+    assert!(!path.exists(), "{} left behind", path.display());
+    let _ = std::fs::remove_dir_all(dir);
+}

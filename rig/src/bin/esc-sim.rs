@@ -164,7 +164,7 @@ fn main() -> ExitCode {
     let resolved = match resolve(&args) {
         Ok(resolved) => resolved,
         Err(error) => {
-            eprintln!("esc-sim: error: {error:#}");
+            eprintln!("esc-sim: error: {}", rig::error_line(&error));
             return ExitCode::from(2);
         }
     };
@@ -172,7 +172,7 @@ fn main() -> ExitCode {
     match serve(&args, resolved) {
         Ok(()) => ExitCode::SUCCESS,
         Err(error) => {
-            eprintln!("esc-sim: error: {error:#}");
+            eprintln!("esc-sim: error: {}", rig::error_line(&error));
             ExitCode::from(1)
         }
     }
