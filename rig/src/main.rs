@@ -402,6 +402,8 @@ mod bench {
         chain_udp_ticks_per_s: f64,
         iceoryx2_vs_udp: f64,
         rerun_cost: Option<RerunCost>,
+        /// An empty loop paced like the plant, for as long as the soak.
+        timer_baseline: Option<rig_ipc::realtime::TimerBaseline>,
         realtime: Option<RunTiming>,
     }
 
@@ -666,7 +668,43 @@ mod bench {
         let chain_udp = chain("udp", id, ticks, spin_us)?;
         eprintln!("tick chain over UDP loopback: {chain_udp:.0} ticks/s");
 
-        // 4. Optional realtime soak.
+        // 4. Optional realtime soak, after what the machine itself allows:
+        // an empty loop paced like the plant, for as long, with the same
+        // scheduling request.
+        let timer_baseline = if realtime_s > 0.0 {
+            let ticks = (realtime_s * 1000.0).round() as u64;
+            let options = rig_ipc::realtime::RealtimeOptions {
+                sched_fifo_priority: sched_fifo,
+                ..Default::default()
+            };
+            let baseline = std::thread::spawn(move || {
+                let warnings = rig_ipc::realtime::apply(&options);
+                rig_ipc::realtime::timer_baseline(
+                    ticks,
+                    rig_msgs::TICK_PERIOD_NS,
+                    // The plant's margin, none without a spin budget.
+                    if spin_us == 0 {
+                        0
+                    } else {
+                        rig::process::PLANT_TIMER_MARGIN.as_nanos() as u64
+                    },
+                )
+                .map(|baseline| (baseline, warnings))
+            })
+            .join()
+            .map_err(|_| Failure::run_failed("the timer baseline thread panicked".to_string()))?
+            .map_err(|error| Failure::run_failed(format!("timer baseline: {error}")))?;
+            for warning in &baseline.1 {
+                eprintln!("timer baseline: warning: {warning}");
+            }
+            eprintln!(
+                "timer baseline: {} misses in {ticks} ticks, lateness p99.9 {:.0} µs",
+                baseline.0.misses, baseline.0.lateness.p999_us
+            );
+            Some(baseline.0)
+        } else {
+            None
+        };
         let realtime = if realtime_s > 0.0 {
             let mut extra = vec!["--mode".to_string(), "realtime".to_string()];
             if let Some(priority) = sched_fifo {
@@ -688,6 +726,7 @@ mod bench {
             chain_udp_ticks_per_s: chain_udp,
             iceoryx2_vs_udp: chain_iceoryx2 / chain_udp,
             rerun_cost,
+            timer_baseline,
             realtime,
         };
         println!(
@@ -728,6 +767,13 @@ mod bench {
                 "| process | misses | grace | lateness p50 | p99 | p99.9 | max | execution p50 | p99 |"
             );
             println!("|---|---:|---:|---:|---:|---:|---:|---:|---:|");
+            if let Some(baseline) = &report.timer_baseline {
+                let late = &baseline.lateness;
+                println!(
+                    "| empty loop, same pacing (the machine's floor) | {} | – | {:.0} µs | {:.0} µs | {:.0} µs | {:.0} µs | – | – |",
+                    baseline.misses, late.p50_us, late.p99_us, late.p999_us, late.max_us
+                );
+            }
             for process in &timing.processes {
                 println!(
                     "| {} | {} | {} | {:.0} µs | {:.0} µs | {:.0} µs | {:.0} µs | {:.0} µs | {:.0} µs |",

@@ -39,6 +39,11 @@ pub const REALTIME_PEER_TIMEOUT: Duration = Duration::from_millis(100);
 /// Realtime: wall-clock period of real time, µs (default of `--period-us`).
 pub const REALTIME_PERIOD_US: u64 = rig_msgs::TICK_PERIOD_NS / 1000;
 
+/// Realtime: the plant's timer fires this long before each release and the
+/// rest is spun, so timer wake-up lateness does not delay the tick (none
+/// with `--spin-us 0`).
+pub const PLANT_TIMER_MARGIN: Duration = Duration::from_micros(200);
+
 /// Realtime: consumers stop sleeping this long before a tick's release and
 /// poll until this long after it, so the plant's state reaches them without
 /// an event wake-up. A timed sleep itself wakes 50–200 µs late on a VM

@@ -17,20 +17,18 @@ use clap::Parser;
 use iceoryx2::port::publisher::Publisher;
 use iceoryx2::port::subscriber::Subscriber;
 use plant_proc::PlantNode;
-use rig::process::{ProcessError, ProcessTiming, ResolvedRun, RunArgs, Shell, run_process};
+use rig::process::{
+    PLANT_TIMER_MARGIN, ProcessError, ProcessTiming, ResolvedRun, RunArgs, Shell, run_process,
+};
 use rig::sim::build_plant;
 use rig_ipc::ipc::{self, CHAIN_BUFFER, RECORD_WINDOW_TICKS};
 use rig_ipc::ipc::{Transport, Waker};
-use rig_ipc::realtime::{Pacer, Release, monotonic_now_ns, try_monotonic_now_ns};
+use rig_ipc::realtime::{Pacer, monotonic_now_ns, spin_to_release};
 use rig_msgs::{
     Disturbance, EscFeedback, PlantState, ProcessRole, RecorderProgress, RunMode, Stamp, Stamped,
     TickTiming, services,
 };
 use rig_msgs::{RunControl, TimingReport};
-
-/// Realtime: the plant's timer fires this long before each release and the
-/// rest is spun, so timer wake-up lateness does not delay the tick.
-const REALTIME_TIMER_MARGIN: Duration = Duration::from_micros(200);
 
 // Counts every allocation so the run reports its tick loop's (zero).
 #[global_allocator]
@@ -159,7 +157,7 @@ fn tick_loop(
     let early_ns = if run.spin.is_zero() {
         0
     } else {
-        REALTIME_TIMER_MARGIN.as_nanos() as u64
+        PLANT_TIMER_MARGIN.as_nanos() as u64
     };
     let early = Pacer::new(
         start.start_monotonic_ns.saturating_sub(early_ns),
@@ -201,21 +199,8 @@ fn tick_loop(
                 timing.release(tick, waiting_since)
             }
             RunMode::Realtime => {
-                // Sleep until shortly before the release, then spin to it:
-                // the timer's wake-up lateness (50–200 µs on a VM) lands in
-                // the spin, not in the tick.
-                early.wait_until_release(tick)?;
-                let release_ns = pacer.release_ns(tick);
-                let mut now_ns = try_monotonic_now_ns()?;
-                while now_ns < release_ns {
-                    std::hint::spin_loop();
-                    now_ns = try_monotonic_now_ns()?;
-                }
-                Release {
-                    release_ns,
-                    woke_ns: now_ns,
-                    lateness_ns: now_ns - release_ns,
-                }
+                // Sleep until shortly before the release, then spin to it.
+                spin_to_release(&early, &pacer, tick)?.1
             }
         };
 
