@@ -1135,6 +1135,13 @@ fn execute(command: Command) -> Result<(), Failure> {
             out,
             rerun,
         } => {
+            if no_esc_sim && run.mode == rig::process::ModeArg::Lockstep {
+                // Lockstep would wait for telemetry of motors that never
+                // waited for the simulation: slow, and not reproducible.
+                return Err(Failure::input(anyhow::anyhow!(
+                    "--no-esc-sim (real ESCs) needs --mode realtime: real motors run on their own clock, not in lockstep with the simulation"
+                )));
+            }
             let sinks = rerun.sinks()?;
             let can = can.can.is_some().then_some(CanLaunch {
                 can,

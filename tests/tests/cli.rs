@@ -264,3 +264,17 @@ fn can_load_scales_a_slowed_log_to_real_time() {
     );
     let _ = std::fs::remove_dir_all(dir);
 }
+
+#[test]
+fn real_escs_in_lockstep_are_refused() {
+    let output = rig(&[
+        "run",
+        scenario_path("hover-pulse").to_str().unwrap(),
+        "--can",
+        "can0",
+        "--no-esc-sim",
+        "--rig-id",
+        "real_escs_lockstep",
+    ]);
+    assert_clean_failure(&output, 2, "--no-esc-sim (real ESCs) needs --mode realtime");
+}
