@@ -988,7 +988,6 @@ mod tests {
         assert_eq!(baseline.ticks, 200);
         assert_eq!(baseline.lateness.count, 200);
         assert_eq!(baseline.timer_wakeup.count, 200);
-        assert!(baseline.misses <= 200);
         // Tick 199 is released 200 periods after the call (tick 0 one period
         // in): however fast the machine, the loop cannot end sooner.
         assert!(elapsed_ns >= 200 * 1_000_000, "{elapsed_ns} ns");

@@ -1,7 +1,7 @@
 //! `rig run`: the multi-process rig.
 //!
 //! The launcher takes the rig id's lock (an `flock` on
-//! `/dev/shm/rig_<id>_launcher.lock`, held for the whole run and released by
+//! `/dev/shm/quadrig-launcher-<id>.lock`, held for the whole run and released by
 //! the kernel however the launcher ends, `kill -9` included, so two
 //! launchers started at the same instant cannot both pass the in-use check),
 //! cleans what crashed runs of this rig id left behind, opens
@@ -107,6 +107,8 @@ pub enum LaunchError {
         path.display()
     )]
     RigLocked { rig_id: String, path: PathBuf },
+    #[error("--no-esc-sim (real ESCs) {0}")]
+    RealEscs(&'static str),
     #[error("cannot lock rig id `{rig_id}` with {}: {source}", path.display())]
     Lock {
         rig_id: String,
@@ -147,7 +149,7 @@ impl LaunchError {
     /// Exit code of `rig run`: 2 bad input, 3 output, 4 run failure, 130 Ctrl-C.
     pub fn exit_code(&self) -> u8 {
         match self {
-            Self::Resolve(_) | Self::Build(_) => 2,
+            Self::Resolve(_) | Self::Build(_) | Self::RealEscs(_) => 2,
             Self::Output { .. } => 3,
             Self::Interrupted { .. } => 130,
             _ => 4,
@@ -558,16 +560,19 @@ fn start_emulator(
     }
 }
 
-/// The lock file of rig `rig_id`: under the rig's prefix in `/dev/shm`, so
-/// whatever removes the rig's shared-memory files removes it too.
+/// The lock file of rig `rig_id`. Deliberately outside the rig's
+/// `rig_<id>_` prefix, so clearing a rig's shared-memory files (after a
+/// crash, by hand) cannot unlink the lock of a run that is still going.
 pub fn rig_lock_path(rig_id: &str) -> PathBuf {
-    PathBuf::from(format!("/dev/shm/{}launcher.lock", ipc::rig_prefix(rig_id)))
+    PathBuf::from(format!("/dev/shm/quadrig-launcher-{rig_id}.lock"))
 }
 
 /// Takes rig `rig_id`'s lock without waiting; held while the file lives.
 ///
-/// The file is never removed: unlinking a lock file lets a third launcher
-/// lock a new file while a second still holds the old one.
+/// The file is never removed by the launcher: unlinking a lock file lets a
+/// third launcher lock a new file while a second still holds the old one.
+/// It is opened read-only when it exists (`flock` needs no write access,
+/// so a lock file another user created still works).
 fn lock_rig(rig_id: &str) -> Result<File, LaunchError> {
     use std::os::fd::AsRawFd;
     let path = rig_lock_path(rig_id);
@@ -576,11 +581,14 @@ fn lock_rig(rig_id: &str) -> Result<File, LaunchError> {
         path: path.clone(),
         source,
     };
-    let file = std::fs::OpenOptions::new()
-        .create(true)
-        .truncate(false)
-        .write(true)
-        .open(&path)
+    let file = File::open(&path)
+        .or_else(|_| {
+            std::fs::OpenOptions::new()
+                .create(true)
+                .truncate(false)
+                .write(true)
+                .open(&path)
+        })
         .map_err(lock_error)?;
     // SAFETY: flock on a descriptor owned by `file`, which outlives the call.
     if unsafe { libc::flock(file.as_raw_fd(), libc::LOCK_EX | libc::LOCK_NB) } != 0 {
@@ -599,6 +607,25 @@ fn lock_rig(rig_id: &str) -> Result<File, LaunchError> {
 /// Launches, runs and reaps the four processes.
 pub fn launch(options: LaunchOptions<'_>) -> Result<RunOutcome, LaunchError> {
     let run = options.args.resolve()?;
+    if options.can.is_some_and(|can| !can.emulator) {
+        // Real motors keep their own clock: lockstep would wait every tick
+        // for telemetry of motors that never waited for the simulation, and
+        // a slowed run would stretch the bridge's NodeStatus (1 s) and
+        // arming (0.1 s) periods past what real nodes accept.
+        match run.mode {
+            RunMode::Lockstep => {
+                return Err(LaunchError::RealEscs(
+                    "needs --mode realtime: real motors run on their own clock, not in lockstep with the simulation",
+                ));
+            }
+            RunMode::Realtime if run.period_ns != rig_msgs::TICK_PERIOD_NS => {
+                return Err(LaunchError::RealEscs(
+                    "needs --period-us 1000: real ESCs run in real time, and expect NodeStatus every second and arming every 0.1 s",
+                ));
+            }
+            RunMode::Realtime => {}
+        }
+    }
     let config = ipc::rig_config(&run.rig_id)?;
     // Held until this function returns, after every child is reaped.
     let _rig_lock = lock_rig(&run.rig_id)?;
@@ -646,18 +673,6 @@ pub fn launch(options: LaunchOptions<'_>) -> Result<RunOutcome, LaunchError> {
     install_interrupt_handler();
     let can = options.can.cloned();
     let interface = can.as_ref().and_then(|can| can.can.can.clone());
-    if let Some(can) = &can
-        && !can.emulator
-        && run.period_ns != rig_msgs::TICK_PERIOD_NS
-    {
-        // Real motors do not slow down with the simulation.
-        eprintln!(
-            "rig: warning: --period-us {} with real ESCs (--no-esc-sim): their motors and \
-             timeouts run in real time, {:.1}× faster than the simulated time around them",
-            run.period_ns / 1000,
-            run.period_ns as f64 / rig_msgs::TICK_PERIOD_NS as f64
-        );
-    }
     let mut emulator = match (&can, &interface) {
         (Some(can), Some(interface)) if can.emulator => Some(start_emulator(
             &run,

@@ -18,14 +18,14 @@ pub use scenario::Scenario;
 pub use sim::{Simulation, TickRecord};
 
 /// An error and its causes as one line, `outer: cause: …`, leaving out a
-/// cause whose text the line already holds: many errors print their source
-/// in their own message and also return it from `source()`, and `{:#}`
-/// would print it twice.
+/// cause whose text the line already ends with: many errors print their
+/// source at the end of their own message (`"{what}: {source}"`) and also
+/// return it from `source()`, and `{:#}` would print it twice.
 pub fn error_line(error: &anyhow::Error) -> String {
     let mut line = error.to_string();
     for cause in error.chain().skip(1) {
         let text = cause.to_string();
-        if !line.contains(&text) {
+        if !line.ends_with(&text) {
             line.push_str(": ");
             line.push_str(&text);
         }
@@ -58,6 +58,13 @@ mod tests {
         assert_eq!(
             super::error_line(&error),
             "loading the scenario: cannot read a.toml: no such file"
+        );
+        // A cause that only appears inside the message is still printed.
+        let io = std::io::Error::new(std::io::ErrorKind::TimedOut, "timed out");
+        let error = anyhow::Error::new(io).context("timed out waiting for the viewer; retry");
+        assert_eq!(
+            super::error_line(&error),
+            "timed out waiting for the viewer; retry: timed out"
         );
     }
 }

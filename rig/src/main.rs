@@ -131,9 +131,9 @@ enum Command {
         #[arg(long, default_value_t = 1_000_000, value_parser = clap::value_parser!(u64).range(10_000..=1_000_000))]
         bitrate: u64,
         /// The log is of a realtime run slowed with `rig run --period-us P`
-        /// (1000..=20000): its time stamps are wall time, P µs per 1 ms tick,
+        /// (1000..=10000): its time stamps are wall time, P µs per 1 ms tick,
         /// so they are scaled by 1000/P and the load is the one at real time.
-        #[arg(long, default_value_t = 1000, value_parser = clap::value_parser!(u64).range(1000..=20_000))]
+        #[arg(long, default_value_t = 1000, value_parser = clap::value_parser!(u64).range(1000..=10_000))]
         period_us: u64,
     },
     /// Compare on every scenario of a folder and regenerate the README's results section.
@@ -1135,13 +1135,6 @@ fn execute(command: Command) -> Result<(), Failure> {
             out,
             rerun,
         } => {
-            if no_esc_sim && run.mode == rig::process::ModeArg::Lockstep {
-                // Lockstep would wait for telemetry of motors that never
-                // waited for the simulation: slow, and not reproducible.
-                return Err(Failure::input(anyhow::anyhow!(
-                    "--no-esc-sim (real ESCs) needs --mode realtime: real motors run on their own clock, not in lockstep with the simulation"
-                )));
-            }
             let sinks = rerun.sinks()?;
             let can = can.can.is_some().then_some(CanLaunch {
                 can,

@@ -82,13 +82,14 @@ pub struct RunArgs {
     /// realtime: tick k released at t0 + k·period (see `--period-us`).
     #[arg(long, value_enum, default_value = "lockstep")]
     pub mode: ModeArg,
-    /// Realtime: wall-clock time between tick releases, µs (1000..=20000).
+    /// Realtime: wall-clock time between tick releases, µs (1000..=10000;
+    /// the lateness histograms reach 10 ms).
     /// The simulated tick stays 1 ms: 1000 is real time, more runs the rig
     /// in slow motion with the same deadlines per tick (a real-time factor
     /// of 1000/period), for a machine that cannot hold 1 kHz, such as an
     /// emulated VM. Must be at most a fifth of `--peer-timeout-ms`, so a
     /// healthy peer is never taken for a stalled one.
-    #[arg(long, default_value_t = REALTIME_PERIOD_US, value_parser = clap::value_parser!(u64).range(1000..=20_000))]
+    #[arg(long, default_value_t = REALTIME_PERIOD_US, value_parser = clap::value_parser!(u64).range(1000..=10_000))]
     pub period_us: u64,
     /// Attitude law override: adrc, ladrc, pid or pid-weak.
     #[arg(long)]
@@ -155,11 +156,12 @@ pub struct CanArgs {
     /// The bridge's own DroneCAN node id (1..=127).
     #[arg(long, default_value_t = 10, value_parser = clap::value_parser!(u8).range(1..=127))]
     pub node_id: u8,
-    /// Realtime: ESC telemetry older than this counts as stale, ms (1..=60000).
+    /// Realtime: ESC telemetry older than this counts as stale, ms of
+    /// simulated time (1..=60000; wall time at real time).
     #[arg(long, default_value_t = 30, value_parser = clap::value_parser!(u64).range(1..=60_000))]
     pub esc_stale_ms: u64,
-    /// Realtime: an ESC silent this long is offline and the run stops, ms
-    /// (1..=60000). PX4 uses 1200 ms; the plant flies on these speeds, so
+    /// Realtime: an ESC silent this long is offline and the run stops, ms of
+    /// simulated time (1..=60000). PX4 uses 1200 ms; the plant flies on these speeds, so
     /// the default is much shorter.
     #[arg(long, default_value_t = 250, value_parser = clap::value_parser!(u64).range(1..=60_000))]
     pub esc_offline_ms: u64,

@@ -563,6 +563,17 @@ impl Delivery {
         }
     }
 
+    /// The batch age is looked at every this many ticks: in lockstep a
+    /// clock read per tick would cost more than the check is worth; in
+    /// realtime a tick is at least 1 ms, and a slowed run (`--period-us`)
+    /// would otherwise send its batches late.
+    fn age_check_ticks(self) -> usize {
+        match self {
+            Delivery::Backpressure => 64,
+            Delivery::DropWhenFull => 1,
+        }
+    }
+
     /// Batches queued for the Rerun thread.
     fn queue_batches(self) -> usize {
         match self {
@@ -575,10 +586,6 @@ impl Delivery {
 /// A batch also goes out once it is this old (wall time), so a live viewer
 /// of a slow lockstep run (e.g. through CAN ESCs) stays close behind.
 const MAX_BATCH_AGE: Duration = Duration::from_millis(100);
-
-/// The batch age is looked at every this many ticks (a clock read per tick
-/// would cost more than the check is worth).
-const BATCH_AGE_CHECK_TICKS: usize = 64;
 
 /// What a finished recorder sent and dropped.
 #[derive(Clone, Copy, Debug, Default, PartialEq, serde::Serialize)]
@@ -641,7 +648,7 @@ impl RerunRecorder {
         self.columns.push(record);
         let length = self.columns.len();
         let full = length >= self.delivery.batch_ticks();
-        let old = length.is_multiple_of(BATCH_AGE_CHECK_TICKS)
+        let old = length.is_multiple_of(self.delivery.age_check_ticks())
             && self.batch_started.elapsed() >= MAX_BATCH_AGE;
         if full || old {
             let batch = self.columns.take();

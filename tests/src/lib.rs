@@ -90,10 +90,11 @@ pub fn unique_rig_id(test: &str) -> String {
     format!("t{}_{test}", std::process::id())
 }
 
-/// Removes what a rig id leaves in `/dev/shm` and iceoryx2's root folder
-/// after all its processes have exited (the 16-byte global management
+/// Removes what a rig id leaves in `/dev/shm` (its launcher lock included)
+/// and iceoryx2's root folder after all its processes have exited (the 16-byte global management
 /// segment persists by design; dead-node leftovers after kills).
 pub fn remove_rig_files(rig_id: &str) {
+    let _ = std::fs::remove_file(rig::launch::rig_lock_path(rig_id));
     let prefix = format!("rig_{rig_id}_");
     let mut folders = vec![PathBuf::from("/dev/shm")];
     let root = std::env::temp_dir().join("iceoryx2");

@@ -196,17 +196,17 @@ fn period_us_outside_realtime_or_beyond_the_peer_timeout_is_refused() {
             "--mode",
             "realtime",
             "--period-us",
-            "20000",
+            "10000",
             "--peer-timeout-ms",
-            "50",
+            "40",
         ]),
         2,
-        "the peer timeout must be at least 5 periods (100 ms)",
+        "the peer timeout must be at least 5 periods (50 ms)",
     );
     let output = run(&["--mode", "realtime", "--period-us", "30000"]);
     let stderr = String::from_utf8_lossy(&output.stderr);
     assert_eq!(output.status.code(), Some(2), "{stderr}");
-    assert!(stderr.contains("30000 is not in 1000..=20000"), "{stderr}");
+    assert!(stderr.contains("30000 is not in 1000..=10000"), "{stderr}");
     assert!(!out.exists(), "a refused run wrote {}", out.display());
     // The emulated ESCs take the same period, in realtime only.
     let output = std::process::Command::new(rig_tests::rig_binary().with_file_name("esc-sim"))
@@ -266,7 +266,7 @@ fn can_load_scales_a_slowed_log_to_real_time() {
 }
 
 #[test]
-fn real_escs_in_lockstep_are_refused() {
+fn real_escs_in_lockstep_or_slowed_are_refused() {
     let output = rig(&[
         "run",
         scenario_path("hover-pulse").to_str().unwrap(),
@@ -277,4 +277,22 @@ fn real_escs_in_lockstep_are_refused() {
         "real_escs_lockstep",
     ]);
     assert_clean_failure(&output, 2, "--no-esc-sim (real ESCs) needs --mode realtime");
+    let output = rig(&[
+        "run",
+        scenario_path("hover-pulse").to_str().unwrap(),
+        "--can",
+        "can0",
+        "--no-esc-sim",
+        "--mode",
+        "realtime",
+        "--period-us",
+        "2000",
+        "--rig-id",
+        "real_escs_slowed",
+    ]);
+    assert_clean_failure(
+        &output,
+        2,
+        "--no-esc-sim (real ESCs) needs --period-us 1000",
+    );
 }

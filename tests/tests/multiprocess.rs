@@ -493,3 +493,48 @@ fn issue_3_a_rig_id_locked_by_a_starting_launcher_is_refused() {
     assert!(!path.exists(), "{} left behind", path.display());
     let _ = std::fs::remove_dir_all(dir);
 }
+
+#[test]
+fn a_rig_id_with_live_nodes_and_no_launcher_is_refused() {
+    let _serial = serial();
+    let rig_id = unique_rig_id("orphan");
+    let dir = scratch_dir("orphan");
+    let scenario = scenario_path("hover-pulse");
+    // A process of the rig running without its launcher (started by hand):
+    // no lock is held, but its iceoryx2 node is alive.
+    let mut orphan = Command::new(rig_binary().with_file_name("plant-proc"))
+        .args([scenario.to_str().unwrap(), "--rig-id", &rig_id])
+        .stdout(Stdio::null())
+        .stderr(Stdio::null())
+        .spawn()
+        .expect("spawn plant-proc");
+    let nodes = std::env::temp_dir().join("iceoryx2/nodes");
+    let prefix = format!("rig_{rig_id}_");
+    let deadline = Instant::now() + Duration::from_secs(10);
+    while !std::fs::read_dir(&nodes).is_ok_and(|entries| {
+        entries
+            .flatten()
+            .any(|entry| entry.file_name().to_string_lossy().starts_with(&prefix))
+    }) {
+        assert!(Instant::now() < deadline, "plant-proc created no node");
+        std::thread::sleep(Duration::from_millis(10));
+    }
+    let refused = run(
+        &scenario,
+        &dir.join("refused"),
+        &rig_id,
+        &["--duration-s", "1.5"],
+    );
+    let _ = orphan.kill();
+    let _ = orphan.wait();
+    let stderr = String::from_utf8_lossy(&refused.stderr);
+    assert_eq!(refused.status.code(), Some(4), "{stderr}");
+    assert!(
+        stderr.contains(&format!(
+            "rig id `{rig_id}` is in use: 1 live iceoryx2 node(s)"
+        )),
+        "{stderr}"
+    );
+    remove_rig_files(&rig_id);
+    let _ = std::fs::remove_dir_all(dir);
+}

@@ -4,12 +4,14 @@
 //! - lockstep: every RawCommand advances the motors one tick and is answered
 //!   at once by one esc.Status per ESC, so a lockstep run through CAN is
 //!   deterministic;
-//! - realtime: the motors run on this process's own 1 kHz clock (absolute
-//!   deadlines) with the latest command, and each ESC reports at
-//!   `--status-rate-hz`.
+//! - realtime: the motors run on this process's own clock (absolute
+//!   deadlines, one emulated 1 ms tick per `--period-us`, 1 kHz at real
+//!   time) with the latest command, and each ESC reports at
+//!   `--status-rate-hz` of emulated time.
 //!
 //! In both modes an ESC whose last command is older than
-//! `--command-timeout-ms` (wall time) stops its motor, as AP_Periph does.
+//! `--command-timeout-ms` stops its motor, as AP_Periph does: wall time in
+//! lockstep, emulated time in realtime (the same at real time).
 //! Runs until SIGINT/SIGTERM (the launcher stops it after the run) or
 //! `--duration-s`; exit status 0 on a clean stop, 1 on a CAN failure, 2 on
 //! bad input.
@@ -45,13 +47,14 @@ struct Args {
     /// CAN interface (e.g. vcan0).
     #[arg(long, value_name = "IFACE")]
     can: String,
-    /// lockstep: answer each RawCommand at once; realtime: own 1 kHz clock.
+    /// lockstep: answer each RawCommand at once; realtime: own clock, one
+    /// 1 ms tick per `--period-us`.
     #[arg(long, value_enum, default_value = "lockstep")]
     mode: ModeArg,
-    /// Realtime: wall-clock µs per emulated 1 ms tick (1000..=20000; 1000 is
+    /// Realtime: wall-clock µs per emulated 1 ms tick (1000..=10000; 1000 is
     /// real time), the rig's `--period-us`. Status rate and command timeout
     /// are in emulated time, so they slow down with it.
-    #[arg(long, default_value_t = 1000, value_parser = clap::value_parser!(u64).range(1000..=20_000))]
+    #[arg(long, default_value_t = 1000, value_parser = clap::value_parser!(u64).range(1000..=10_000))]
     period_us: u64,
     /// Number of ESC nodes (1..=20); ESC i has ESC index i.
     #[arg(long, default_value_t = 4, value_parser = clap::value_parser!(u8).range(1..=20))]
@@ -189,7 +192,7 @@ fn serve(args: &Args, resolved: Resolved) -> anyhow::Result<()> {
     let bus = SocketCanBus::open(&args.can)?;
     let config = &resolved.emulator;
     eprintln!(
-        "esc-sim: ready on {}: {} ESCs (node ids {}..={}), {} mode, status {} Hz, command timeout {} ms",
+        "esc-sim: ready on {}: {} ESCs (node ids {}..={}), {}, status {} Hz, command timeout {} ms",
         args.can,
         config.esc_count,
         config.first_node_id,
@@ -311,5 +314,5 @@ fn run(
 }
 
 fn receive_error(error: LinkError) -> anyhow::Error {
-    anyhow::Error::new(error).context("esc-sim: CAN receive failed")
+    anyhow::Error::new(error).context("CAN receive failed")
 }

@@ -55,12 +55,12 @@ struct InputSlot<T> {
 }
 
 impl<T: Stamped + Copy> InputSlot<T> {
-    fn new(peer: ProcessRole) -> Self {
+    fn new(peer: ProcessRole, silent_since: Instant) -> Self {
         Self {
             peer,
             current: None,
             held: None,
-            last_fresh: Instant::now(),
+            last_fresh: silent_since,
         }
     }
 
@@ -165,8 +165,18 @@ fn tick_loop(
     );
     let mut timing = ProcessTiming::new(run, start, ROLE);
     let mut recorded_through: Option<u64> = None;
-    let mut disturbance = InputSlot::<Disturbance>::new(ProcessRole::Disturbance);
-    let mut feedback = InputSlot::<EscFeedback>::new(ProcessRole::EscBridge);
+    // A producer's silence counts from tick 0's release, not from the start
+    // message (which comes a fixed 50 ms before it): at a slowed period the
+    // peer timeout is only a few periods long.
+    let silent_since = match run.mode {
+        RunMode::Lockstep => Instant::now(),
+        RunMode::Realtime => {
+            Instant::now()
+                + Duration::from_nanos(start.start_monotonic_ns.saturating_sub(monotonic_now_ns()))
+        }
+    };
+    let mut disturbance = InputSlot::<Disturbance>::new(ProcessRole::Disturbance, silent_since);
+    let mut feedback = InputSlot::<EscFeedback>::new(ProcessRole::EscBridge, silent_since);
     // The previous tick's execution (its wake-up to the end of the
     // integration that produced the coming state), for the state's timing.
     let mut step_ns = 0;
