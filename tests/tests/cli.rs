@@ -267,31 +267,20 @@ fn can_load_scales_a_slowed_log_to_real_time() {
 
 #[test]
 fn real_escs_in_lockstep_or_slowed_are_refused() {
-    let output = rig(&[
-        "run",
-        scenario_path("hover-pulse").to_str().unwrap(),
-        "--can",
-        "can0",
-        "--no-esc-sim",
-        "--rig-id",
-        "real_escs_lockstep",
-    ]);
-    assert_clean_failure(&output, 2, "--no-esc-sim (real ESCs) needs --mode realtime");
-    let output = rig(&[
-        "run",
-        scenario_path("hover-pulse").to_str().unwrap(),
-        "--can",
-        "can0",
-        "--no-esc-sim",
-        "--mode",
-        "realtime",
-        "--period-us",
-        "2000",
-        "--rig-id",
-        "real_escs_slowed",
-    ]);
+    let scenario = scenario_path("hover-pulse");
+    let real_escs = |extra: &[&str]| {
+        let mut args = vec!["run", scenario.to_str().unwrap()];
+        args.extend_from_slice(&["--can", "can0", "--no-esc-sim", "--rig-id", "real_escs"]);
+        args.extend_from_slice(extra);
+        rig(&args)
+    };
     assert_clean_failure(
-        &output,
+        &real_escs(&[]),
+        2,
+        "--no-esc-sim (real ESCs) needs --mode realtime",
+    );
+    assert_clean_failure(
+        &real_escs(&["--mode", "realtime", "--period-us", "2000"]),
         2,
         "--no-esc-sim (real ESCs) needs --period-us 1000",
     );
