@@ -44,6 +44,17 @@ fn assert_success(output: &Output) {
     );
 }
 
+/// Asserts `rig run` was refused (exit 4) because `rig_id` is in use, the
+/// error going on with `detail`.
+fn assert_in_use(output: &Output, rig_id: &str, detail: &str) {
+    let stderr = String::from_utf8_lossy(&output.stderr);
+    assert_eq!(output.status.code(), Some(4), "{stderr}");
+    assert!(
+        stderr.contains(&format!("rig id `{rig_id}` is in use{detail}")),
+        "{stderr}"
+    );
+}
+
 fn timing(out: &Path) -> serde_json::Value {
     serde_json::from_str(&std::fs::read_to_string(out.join("timing.json")).unwrap()).unwrap()
 }
@@ -425,12 +436,7 @@ fn a_rig_id_in_use_is_refused_and_ctrl_c_stops_cleanly() {
         &rig_id,
         &[],
     );
-    let stderr = String::from_utf8_lossy(&second.stderr);
-    assert_eq!(second.status.code(), Some(4), "{stderr}");
-    assert!(
-        stderr.contains(&format!("rig id `{rig_id}` is in use")),
-        "{stderr}"
-    );
+    assert_in_use(&second, &rig_id, "");
     // Ctrl-C (SIGINT to the launcher): processes stopped, files flushed.
     let interrupted_at = Instant::now();
     signal(launcher_pid, libc::SIGINT);
@@ -470,14 +476,7 @@ fn issue_3_a_rig_id_locked_by_a_starting_launcher_is_refused() {
         &rig_id,
         &["--duration-s", "1.5"],
     );
-    let stderr = String::from_utf8_lossy(&refused.stderr);
-    assert_eq!(refused.status.code(), Some(4), "{stderr}");
-    assert!(
-        stderr.contains(&format!(
-            "rig id `{rig_id}` is in use: another launcher holds"
-        )),
-        "{stderr}"
-    );
+    assert_in_use(&refused, &rig_id, ": another launcher holds");
     assert_nothing_left(&rig_id);
     // Released (as the kernel does when a launcher exits or is killed): the
     // next run starts.
@@ -527,14 +526,7 @@ fn a_rig_id_with_live_nodes_and_no_launcher_is_refused() {
     );
     let _ = orphan.kill();
     let _ = orphan.wait();
-    let stderr = String::from_utf8_lossy(&refused.stderr);
-    assert_eq!(refused.status.code(), Some(4), "{stderr}");
-    assert!(
-        stderr.contains(&format!(
-            "rig id `{rig_id}` is in use: 1 live iceoryx2 node(s)"
-        )),
-        "{stderr}"
-    );
+    assert_in_use(&refused, &rig_id, ": 1 live iceoryx2 node(s)");
     remove_rig_files(&rig_id);
     let _ = std::fs::remove_dir_all(dir);
 }
