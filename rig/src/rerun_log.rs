@@ -2,7 +2,7 @@
 //!
 //! Three layers:
 //! - [`TickColumns`], pure: turns [`TickRecord`]s into columns (one
-//!   `Vec<f64>` per scalar entity, flat `f32` buffers for the poses) handed
+//!   `Vec<f32>` per scalar series, flat `f32` buffers for the poses) handed
 //!   out in batches, because Rerun copes badly with 1 kHz row-by-row
 //!   logging. The buffers become the Arrow arrays without a copy.
 //! - [`RerunRecorder`], one per run: batches the run's ticks (5000 in
@@ -30,14 +30,16 @@
 //!   ([`WIND_ARROW_M_PER_M_S`]);
 //! - `world/deck` — the ship deck's pose per tick (scenarios with a deck),
 //!   static child `plate`;
-//! - `series/attitude/{roll,pitch,yaw}` — actual and reference, rad;
-//! - `series/eso/{z1,z2,z3}` — ESO estimates per axis (roll, pitch, yaw):
-//!   angle (rad), rate (rad/s), total disturbance (rad/s²);
-//! - `series/motors` — command and ESC speed of motors 1–4, rad/s;
-//! - `series/disturbance/{wind,force,torque}` — x, y, z in m/s (world), N
-//!   (world), N·m (body);
-//! - `series/timing` (`rig run` only) — each process's lateness and
-//!   execution per tick, µs ([`rig_msgs::TickTiming`]).
+//! - `series` — every scalar series, one component `quadrig:NAME` each
+//!   ([`SERIES`], `f32`), its lines named by the static `quadrig:NAME_names`:
+//!   - `attitude_{roll,pitch,yaw}` — actual and reference, rad;
+//!   - `eso_{z1,z2,z3}` — ESO estimates per axis (roll, pitch, yaw): angle
+//!     (rad), rate (rad/s), total disturbance (rad/s²);
+//!   - `motors` — command and ESC speed of motors 1–4, rad/s;
+//!   - `wind`, `force`, `torque` — x, y, z in m/s (world), N (world), N·m
+//!     (body);
+//!   - `timing` (`rig run` only) — each process's lateness and execution
+//!     per tick, µs ([`rig_msgs::TickTiming`]).
 
 use std::path::PathBuf;
 use std::sync::Arc;
@@ -49,9 +51,10 @@ use plant_proc::VehicleParams;
 use plant_proc::dynamics::{ROTOR_POSITION_SIGN, SPIN_DIRECTION};
 use rerun::blueprint::{
     Blueprint, ContainerLike, Grid, Horizontal, Spatial3DView, Tabs, TimeSeriesView, Vertical,
+    Visualizer, VisualizerComponentMapping,
 };
 
-use rerun::external::arrow::array::{FixedSizeListArray, Float32Array, Float64Array};
+use rerun::external::arrow::array::{FixedSizeListArray, Float32Array};
 use rerun::external::arrow::datatypes::DataType;
 
 use crate::rrd_sink::{RrdFile, RrdFileSink, lower_own_priority};
@@ -176,20 +179,22 @@ fn scalar_values(record: &TickRecord, timing: bool, values: &mut Vec<f64>) {
     }
 }
 
-/// The scalar series: each entity (under the recorder's prefix) holds one
-/// row per tick of several values, one line each, named here in the order
-/// [`scalar_values`] fills. Several lines per entity rather than one entity
-/// per line: every entity's chunk repeats the row ids and both timelines,
-/// so this keeps the recording (and its cost per tick) small.
+/// The scalar series, all in one entity (`series` under the recorder's
+/// prefix): each a component `quadrig:NAME` holding one row per tick of
+/// several values, one line each, named here in the order [`scalar_values`]
+/// fills (the names are the static component `quadrig:NAME_names`). One
+/// entity rather than one per plot: every entity's chunk repeats the row
+/// ids and both timelines, which were half the recording's bytes; each
+/// plot of the blueprint picks its component by a component mapping.
 pub const SERIES: &[(&str, &[&str])] = &[
-    ("series/attitude/roll", &["roll", "roll ref"]),
-    ("series/attitude/pitch", &["pitch", "pitch ref"]),
-    ("series/attitude/yaw", &["yaw", "yaw ref"]),
-    ("series/eso/z1", &["z1 roll", "z1 pitch", "z1 yaw"]),
-    ("series/eso/z2", &["z2 roll", "z2 pitch", "z2 yaw"]),
-    ("series/eso/z3", &["z3 roll", "z3 pitch", "z3 yaw"]),
+    ("attitude_roll", &["roll", "roll ref"]),
+    ("attitude_pitch", &["pitch", "pitch ref"]),
+    ("attitude_yaw", &["yaw", "yaw ref"]),
+    ("eso_z1", &["z1 roll", "z1 pitch", "z1 yaw"]),
+    ("eso_z2", &["z2 roll", "z2 pitch", "z2 yaw"]),
+    ("eso_z3", &["z3 roll", "z3 pitch", "z3 yaw"]),
     (
-        "series/motors",
+        "motors",
         &[
             "motor 1 cmd",
             "motor 2 cmd",
@@ -201,22 +206,42 @@ pub const SERIES: &[(&str, &[&str])] = &[
             "motor 4 ESC",
         ],
     ),
-    ("series/disturbance/wind", &["wind x", "wind y", "wind z"]),
-    (
-        "series/disturbance/force",
-        &["force x", "force y", "force z"],
-    ),
-    (
-        "series/disturbance/torque",
-        &["torque x", "torque y", "torque z"],
-    ),
+    ("wind", &["wind x", "wind y", "wind z"]),
+    ("force", &["force x", "force y", "force z"]),
+    ("torque", &["torque x", "torque y", "torque z"]),
 ];
+
+/// The entity of the scalar series ([`SERIES`]) under a recorder's prefix.
+pub const SERIES_ENTITY: &str = "series";
+
+/// Archetype name of the series' components: `quadrig:attitude_roll`…
+pub const SERIES_ARCHETYPE: &str = "quadrig";
+
+/// The component of series `name`, e.g. `quadrig:attitude_roll`.
+pub fn series_component(name: &str) -> String {
+    format!("{SERIES_ARCHETYPE}:{name}")
+}
+
+/// The static component naming the lines of series `name`.
+pub fn series_names_component(name: &str) -> String {
+    format!("{SERIES_ARCHETYPE}:{name}_names")
+}
+
+/// The descriptor of [`series_component`]`(name)`.
+fn series_descriptor(name: &str) -> rerun::ComponentDescriptor {
+    let archetype = rerun::ArchetypeName::from_static_str(SERIES_ARCHETYPE);
+    rerun::ComponentDescriptor {
+        archetype: Some(archetype),
+        component: rerun::ComponentIdentifier::from_archetype_field(archetype, name),
+        component_type: None,
+    }
+}
 
 /// Per-tick timing of each process, µs (multi-process runs only: `rig sim`
 /// is one process without deadlines). Meaning as
 /// [`rig_msgs::TickTiming`] and `timing.json`.
 pub const TIMING_SERIES: &[(&str, &[&str])] = &[(
-    "series/timing",
+    "timing",
     &[
         "plant lateness",
         "disturbance lateness",
@@ -248,7 +273,7 @@ pub struct TickColumns {
     pub ticks: Vec<i64>,
     pub sim_time_ns: Vec<i64>,
     /// `series[i]` holds the values of the `i`-th of [`series`], row after row.
-    pub series: Vec<Vec<f64>>,
+    pub series: Vec<Vec<f32>>,
     /// Vehicle position, x y z per tick.
     pub positions: Vec<f32>,
     /// Attitude, x y z w per tick (Rerun's quaternion order).
@@ -310,7 +335,7 @@ impl TickColumns {
         let mut rest = values.as_slice();
         for (column, (_, names)) in self.series.iter_mut().zip(series(self.timing)) {
             let (row, tail) = rest.split_at(names.len().min(rest.len()));
-            column.extend_from_slice(row);
+            column.extend(row.iter().map(|value| *value as f32));
             rest = tail;
         }
         self.scratch = values;
@@ -478,46 +503,69 @@ fn entity(prefix: &str, path: &str) -> String {
 /// prefixes (`rig compare`), one 3D view per prefix and every plot overlays
 /// all of them.
 pub fn blueprint(prefixes: &[&str], timing: bool) -> Blueprint {
-    let plot = |title: String, path: &str| -> ContainerLike {
-        TimeSeriesView::new(title)
+    // Each plot shows the series entity of every prefix, its line visualizer
+    // reading the plot's component (and the lines' names) through a
+    // component mapping: all series share one entity (see [`SERIES`]).
+    let plot_all = |title: String, names: &[&str]| -> ContainerLike {
+        let paths: Vec<String> = prefixes
+            .iter()
+            .map(|prefix| format!("/{}", entity(prefix, SERIES_ENTITY)))
+            .collect();
+        let mut view = TimeSeriesView::new(title)
             .with_origin("/")
-            .with_contents(
-                prefixes
-                    .iter()
-                    .map(|prefix| format!("/{}/**", entity(prefix, path))),
-            )
-            .into()
+            .with_contents(paths.iter().cloned());
+        for path in paths {
+            view = view.with_overrides(
+                path,
+                names.iter().map(|name| {
+                    Visualizer::new("SeriesLines").with_mappings([
+                        VisualizerComponentMapping::new_source_component(
+                            "Scalars:scalars",
+                            series_component(name),
+                        )
+                        .into(),
+                        VisualizerComponentMapping::new_source_component(
+                            "SeriesLines:names",
+                            series_names_component(name),
+                        )
+                        .into(),
+                    ])
+                }),
+            );
+        }
+        view.into()
     };
+    let plot = |title: String, name: &str| plot_all(title, &[name]);
     let tabs = |views: Vec<ContainerLike>| -> ContainerLike { Tabs::new(views).into() };
     let attitude = if prefixes.len() > 1 {
         tabs(
             ["roll", "pitch", "yaw"]
                 .iter()
-                .map(|axis| plot(format!("{axis}, rad"), &format!("series/attitude/{axis}")))
+                .map(|axis| plot(format!("{axis}, rad"), &format!("attitude_{axis}")))
                 .collect(),
         )
     } else {
-        plot("attitude vs reference, rad".into(), "series/attitude")
+        plot_all(
+            "attitude vs reference, rad".into(),
+            &["attitude_roll", "attitude_pitch", "attitude_yaw"],
+        )
     };
     let mut rows = vec![
         attitude,
         tabs(vec![
-            plot("ESO z3: total disturbance, rad/s²".into(), "series/eso/z3"),
-            plot("ESO z1: angle, rad".into(), "series/eso/z1"),
-            plot("ESO z2: rate, rad/s".into(), "series/eso/z2"),
+            plot("ESO z3: total disturbance, rad/s²".into(), "eso_z3"),
+            plot("ESO z1: angle, rad".into(), "eso_z1"),
+            plot("ESO z2: rate, rad/s".into(), "eso_z2"),
         ]),
-        plot("motor command vs ESC, rad/s".into(), "series/motors"),
+        plot("motor command vs ESC, rad/s".into(), "motors"),
         tabs(vec![
-            plot("wind, m/s".into(), "series/disturbance/wind"),
-            plot("force, N".into(), "series/disturbance/force"),
-            plot("torque, N·m".into(), "series/disturbance/torque"),
+            plot("wind, m/s".into(), "wind"),
+            plot("force, N".into(), "force"),
+            plot("torque, N·m".into(), "torque"),
         ]),
     ];
     if timing {
-        rows.push(plot(
-            "process lateness and execution, µs".into(),
-            "series/timing",
-        ));
+        rows.push(plot("process lateness and execution, µs".into(), "timing"));
     }
     let plots = Vertical::new(rows);
     let scenes: Vec<ContainerLike> = prefixes
@@ -722,14 +770,16 @@ fn log_static_scene(
     vehicle: &VehicleParams,
     timing: bool,
 ) -> Result<(), RecorderError> {
-    for (path, names) in series(timing) {
-        stream
-            .log_static(
-                entity(prefix, path),
-                &rerun::SeriesLines::new().with_names(names.iter().copied()),
-            )
-            .map_err(rerun_error)?;
+    let mut line_names = rerun::DynamicArchetype::new(SERIES_ARCHETYPE);
+    for (name, names) in series(timing) {
+        let field =
+            rerun::ComponentIdentifier::try_new(format!("{name}_names")).map_err(rerun_error)?;
+        line_names =
+            line_names.with_component::<rerun::components::Name>(field, names.iter().copied());
     }
+    stream
+        .log_static(entity(prefix, SERIES_ENTITY), &line_names)
+        .map_err(rerun_error)?;
     let offset_m = vehicle.rotor_offset_m() as f32;
     let rotor_centres: Vec<[f32; 3]> = ROTOR_POSITION_SIGN
         .iter()
@@ -829,7 +879,9 @@ fn log_static_scene(
 /// The recorder's thread: sends each batch as columns.
 struct BatchSender {
     stream: rerun::RecordingStream,
-    series: Vec<(String, usize)>,
+    series_path: String,
+    /// Each series' component and its values per row.
+    series: Vec<(rerun::ComponentDescriptor, usize)>,
     vehicle_path: String,
     wind_path: String,
     deck_path: String,
@@ -924,16 +976,14 @@ fn timelines(ticks: Vec<i64>, sim_time_ns: Vec<i64>) -> [rerun::TimeColumn; 2] {
 /// A Scalars column of `width` values per row, from the values row after
 /// row (no copy: the buffer becomes the Arrow array).
 fn scalar_column(
-    values: Vec<f64>,
+    values: Vec<f32>,
     width: usize,
+    descriptor: rerun::ComponentDescriptor,
 ) -> Result<rerun::SerializedComponentColumn, RecorderError> {
     let rows = values.len() / width.max(1);
-    rerun::SerializedComponentBatch::new(
-        Arc::new(Float64Array::from(values)),
-        rerun::Scalars::descriptor_scalars(),
-    )
-    .partitioned(std::iter::repeat_n(width, rows))
-    .map_err(rerun_error)
+    rerun::SerializedComponentBatch::new(Arc::new(Float32Array::from(values)), descriptor)
+        .partitioned(std::iter::repeat_n(width, rows))
+        .map_err(rerun_error)
 }
 
 /// A column of one fixed-size f32 vector per row (component `C`: a
@@ -980,8 +1030,9 @@ impl BatchSender {
     fn new(stream: rerun::RecordingStream, prefix: &str, timing: bool) -> Self {
         Self {
             stream,
+            series_path: entity(prefix, SERIES_ENTITY),
             series: series(timing)
-                .map(|(path, names)| (entity(prefix, path), names.len()))
+                .map(|(name, names)| (series_descriptor(name), names.len()))
                 .collect(),
             vehicle_path: entity(prefix, "world/vehicle"),
             wind_path: entity(prefix, "world/wind"),
@@ -1036,15 +1087,15 @@ impl BatchSender {
         } = batch;
         // Each entity's chunk shares the batch's timeline buffers.
         let times = timelines(ticks, sim_time_ns);
-        for ((path, width), values) in self.series.iter().zip(series) {
-            self.stream
-                .send_columns(
-                    path.as_str(),
-                    times.clone(),
-                    [scalar_column(values, *width)?],
-                )
-                .map_err(rerun_error)?;
-        }
+        let columns = self
+            .series
+            .iter()
+            .zip(series)
+            .map(|((descriptor, width), values)| scalar_column(values, *width, descriptor.clone()))
+            .collect::<Result<Vec<_>, _>>()?;
+        self.stream
+            .send_columns(self.series_path.as_str(), times.clone(), columns)
+            .map_err(rerun_error)?;
         self.stream
             .send_columns(
                 self.vehicle_path.as_str(),
@@ -1229,15 +1280,18 @@ mod tests {
                 column.descriptor
             );
         }
-        let values = vec![0.1, 0.2, 0.3, 0.4, 0.5, 0.6];
-        let built = rerun::Scalars::new(values.iter().copied())
-            .columns(std::iter::repeat_n(3, 2))
-            .unwrap()
-            .collect::<Vec<_>>();
-        let direct = scalar_column(values, 3).unwrap();
-        assert_eq!(built.len(), 1);
-        assert_eq!(built[0].descriptor, direct.descriptor);
-        assert_eq!(built[0].list_array, direct.list_array);
+        // A series column: one list of `width` values per row, under the
+        // series' own component.
+        use rerun::external::arrow::array::Array as _;
+        let values = vec![0.1_f32, 0.2, 0.3, 0.4, 0.5, 0.6];
+        let direct = scalar_column(values.clone(), 3, series_descriptor("eso_z1")).unwrap();
+        assert_eq!(direct.descriptor.component.as_str(), "quadrig:eso_z1");
+        assert_eq!(series_component("eso_z1"), "quadrig:eso_z1");
+        assert_eq!(direct.list_array.len(), 2);
+        assert_eq!(direct.list_array.value_offsets(), &[0, 3, 6]);
+        let flat = direct.list_array.values();
+        let flat = flat.as_any().downcast_ref::<Float32Array>().unwrap();
+        assert_eq!(flat.values().as_ref(), values.as_slice());
     }
 
     #[test]

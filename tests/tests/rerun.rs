@@ -10,7 +10,7 @@ use std::path::{Path, PathBuf};
 use std::process::Command;
 use std::time::{Duration, Instant};
 
-use rig::rerun_log::series;
+use rig::rerun_log::{SERIES_ENTITY, series, series_component, series_names_component};
 use rig_tests::{remove_rig_files, rig, rig_run, scenario_path, scratch_dir, unique_rig_id};
 
 fn rerun_cli() -> PathBuf {
@@ -25,7 +25,7 @@ fn rerun_cli() -> PathBuf {
 }
 
 /// Rows per (entity path, component) of the recording, from `rerun rrd
-/// print`: `rows["/series/attitude/roll"]["Scalars:scalars"]`.
+/// print`: `rows["/series"]["quadrig:attitude_roll"]`.
 /// Static chunks (legend names, colours, geometry) count under their own
 /// components, so per-tick components count ticks only.
 type Rows = BTreeMap<String, BTreeMap<String, u64>>;
@@ -43,7 +43,7 @@ fn rows_per_entity(rrd: &Path) -> Rows {
     );
     let mut rows = Rows::new();
     for line in String::from_utf8_lossy(&output.stdout).lines() {
-        // "Chunk(chunk_…) with 1000 rows (18.3 KiB) - /series/x - data columns: [Scalars:scalars]"
+        // "Chunk(chunk_…) with 1000 rows (99.8 KiB) - /series - data columns: [quadrig:attitude_pitch …]"
         let Some(rest) = line.strip_prefix("Chunk(") else {
             continue;
         };
@@ -80,20 +80,26 @@ fn rows_of(rows: &Rows, entity: &str, component: &str) -> u64 {
         .unwrap_or(0)
 }
 
-/// Every per-tick entity under `prefix` has exactly `ticks` rows (with
-/// `timing`, a multi-process run, the process timing series too); the
-/// static scene and the trajectory lines are there.
+/// Every per-tick component under `prefix` has exactly `ticks` rows (with
+/// `timing`, a multi-process run, the process timing series too), each
+/// series has its static line names; the static scene and the trajectory
+/// lines are there.
 fn assert_complete(rows: &Rows, prefix: &str, ticks: u64, timing: bool) {
     let path = |entity: &str| format!("{prefix}/{entity}");
+    let series_path = path(SERIES_ENTITY);
     if !timing {
-        assert_eq!(rows_of(rows, &path("series/timing"), "Scalars:scalars"), 0);
+        assert_eq!(rows_of(rows, &series_path, &series_component("timing")), 0);
     }
-    for (series, _) in series(timing) {
+    for (name, _) in series(timing) {
         assert_eq!(
-            rows_of(rows, &path(series), "Scalars:scalars"),
+            rows_of(rows, &series_path, &series_component(name)),
             ticks,
-            "{}: {rows:?}",
-            path(series)
+            "{series_path} {name}: {rows:?}"
+        );
+        assert_eq!(
+            rows_of(rows, &series_path, &series_names_component(name)),
+            1,
+            "{series_path} {name} names: {rows:?}"
         );
     }
     for (entity, component) in [
@@ -227,28 +233,33 @@ fn record_run(
     (output, rrd, timing)
 }
 
-/// The rows of `/series/timing` in the recording, from the table that
-/// `rerun rrd print -vvv` prints for each chunk (its last column).
+/// The values of the timing series (component `quadrig:timing` of
+/// `/series`) per row, from the table that `rerun rrd print -vvv` prints
+/// for each chunk: the cell of the column whose header is that component.
 fn timing_rows(rrd: &Path) -> Vec<Vec<f64>> {
+    let entity = format!("/{SERIES_ENTITY}");
     let output = Command::new(rerun_cli())
-        .args(["rrd", "print", "-vvv", "--entity", "/series/timing"])
+        .args(["rrd", "print", "-vvv", "--entity", &entity])
         .arg(rrd)
         .output()
         .expect("run rerun rrd print -vvv");
     let text = String::from_utf8_lossy(&output.stdout);
+    let component = series_component("timing");
     let mut rows = Vec::new();
-    let mut in_timing = false;
+    // The timing column of the current chunk's table, if it has one (the
+    // static chunk of line names has not).
+    let mut column = None;
     for line in text.lines() {
+        let cells: Vec<&str> = line.split('┆').map(str::trim).collect();
         if line.starts_with("Chunk(") {
-            in_timing = line.contains(" - /series/timing - ");
-        } else if line.contains("SeriesLines:") {
-            // The static chunk of line names, not values.
-            in_timing = false;
-        } else if in_timing && line.contains("│ row_") {
-            let values = line
-                .rsplit_once("┆ [")
-                .and_then(|(_, rest)| rest.split_once(']'))
-                .map(|(values, _)| values)
+            column = None;
+        } else if line.contains("│ RowId") {
+            column = cells.iter().position(|cell| *cell == component);
+        } else if let Some(column) = column.filter(|_| line.contains("│ row_")) {
+            let values = cells
+                .get(column)
+                .and_then(|cell| cell.strip_prefix('['))
+                .and_then(|cell| cell.strip_suffix(']'))
                 // (`rrd print` shortens long cells with "…": the recorder
                 // keeps these short, whole ns in µs.)
                 .unwrap_or_else(|| panic!("unexpected row {line:?}"));
@@ -312,8 +323,12 @@ fn issue_5_rig_run_realtime_accounts_for_every_tick() {
         rows_of(&rows, "/world/vehicle", "Transform3D:translation"),
         sent
     );
-    for series in ["/series/attitude/roll", "/series/timing"] {
-        assert_eq!(rows_of(&rows, series, "Scalars:scalars"), sent, "{series}");
+    for name in ["attitude_roll", "timing"] {
+        assert_eq!(
+            rows_of(&rows, &format!("/{SERIES_ENTITY}"), &series_component(name)),
+            sent,
+            "{name}"
+        );
     }
     let stdout = String::from_utf8_lossy(&output.stdout);
     assert!(
