@@ -3,6 +3,7 @@
 //! command-line shell around it.
 
 pub mod compare;
+pub mod direct_file;
 pub mod launch;
 pub mod metrics;
 pub mod plot;

@@ -113,9 +113,10 @@ enum Command {
         /// Output folder (bench.json and the runs' files).
         #[arg(long, default_value = "out/bench")]
         out: PathBuf,
-        /// Lockstep runs without and with `--rerun save` each, alternating,
-        /// for the recording's cost (0: skip).
-        #[arg(long, default_value_t = 9)]
+        /// Pairs of lockstep runs, one without and one with `--rerun save`
+        /// (every other pair in the other order), for the recording's cost
+        /// (0: skip).
+        #[arg(long, default_value_t = 15)]
         rerun_reps: usize,
         /// Ticks per run of the recording's cost: longer than `--ticks`,
         /// since the cost shows in the steady state of batches going out.
@@ -416,6 +417,8 @@ mod bench {
         lockstep_with_rerun_ticks_per_s: f64,
         /// Median over the pairs of 1 − with / without.
         throughput_cost: f64,
+        /// 1 − (median with) / (median without).
+        cost_of_medians: f64,
         lowest_pair_cost: f64,
         highest_pair_cost: f64,
     }
@@ -594,13 +597,16 @@ mod bench {
         let mut plain_rates = Vec::with_capacity(rerun_reps);
         let mut recorded_rates = Vec::with_capacity(rerun_reps);
         let mut pair_costs = Vec::with_capacity(rerun_reps);
-        for rep in 0..rerun_reps {
-            let plain = launch_measured(
+        let run_plain = || -> Result<f64, Failure> {
+            Ok(launch_measured(
                 rig_argv(&scenario_arg, id, spin_us, rerun_duration_s, &[]),
                 &out.join("rerun-off"),
                 false,
                 None,
-            )?;
+            )?
+            .ticks_per_s)
+        };
+        let run_recorded = |rep: usize| -> Result<f64, Failure> {
             let rrd = out.join(format!("rerun-on/run{rep}.rrd"));
             let session = RerunSession::open(
                 &format!("bench-{rep}"),
@@ -634,15 +640,25 @@ mod bench {
             }
             let recorded_s =
                 recorded.wall_s + summary.drain_s + flush_started.elapsed().as_secs_f64();
-            let with = rerun_ticks as f64 / recorded_s;
-            plain_rates.push(plain.ticks_per_s);
+            Ok(rerun_ticks as f64 / recorded_s)
+        };
+        for rep in 0..rerun_reps {
+            // Every other pair records first, so a drift of the machine's
+            // speed within a pair does not always favour the same side.
+            let (without, with) = if rep % 2 == 0 {
+                let without = run_plain()?;
+                (without, run_recorded(rep)?)
+            } else {
+                let with = run_recorded(rep)?;
+                (run_plain()?, with)
+            };
+            plain_rates.push(without);
             recorded_rates.push(with);
-            pair_costs.push(1.0 - with / plain.ticks_per_s);
+            pair_costs.push(1.0 - with / without);
             eprintln!(
-                "rerun cost, pair {}: {:.0} ticks/s without, {with:.0} with recording ({:.1} %)",
+                "rerun cost, pair {}: {without:.0} ticks/s without, {with:.0} with recording ({:.1} %)",
                 rep + 1,
-                plain.ticks_per_s,
-                100.0 * (1.0 - with / plain.ticks_per_s)
+                100.0 * (1.0 - with / without)
             );
         }
         let rerun_cost = (rerun_reps > 0).then(|| {
@@ -651,12 +667,15 @@ mod bench {
                 .fold((f64::INFINITY, f64::NEG_INFINITY), |(low, high), cost| {
                     (low.min(*cost), high.max(*cost))
                 });
+            let without = median(&mut plain_rates);
+            let with = median(&mut recorded_rates);
             RerunCost {
                 repetitions: rerun_reps,
                 ticks_per_run: rerun_ticks,
-                lockstep_without_ticks_per_s: median(&mut plain_rates),
-                lockstep_with_rerun_ticks_per_s: median(&mut recorded_rates),
+                lockstep_without_ticks_per_s: without,
+                lockstep_with_rerun_ticks_per_s: with,
                 throughput_cost: median(&mut pair_costs),
+                cost_of_medians: 1.0 - with / without,
                 lowest_pair_cost: lowest,
                 highest_pair_cost: highest,
             }
@@ -751,11 +770,12 @@ mod bench {
         );
         if let Some(cost) = &report.rerun_cost {
             println!(
-                "\nRerun recording (lockstep, {} pairs of {}-tick runs): median {:.0} ticks/s without, {:.0} with --rerun save; cost {:.1} % (median of the pairs; lowest {:.1} %, highest {:.1} %)",
+                "\nRerun recording (lockstep, {} pairs of {}-tick runs): median {:.0} ticks/s without, {:.0} with --rerun save ({:.1} % less); cost {:.1} % (median of the pairs; lowest {:.1} %, highest {:.1} %)",
                 cost.repetitions,
                 cost.ticks_per_run,
                 cost.lockstep_without_ticks_per_s,
                 cost.lockstep_with_rerun_ticks_per_s,
+                100.0 * cost.cost_of_medians,
                 100.0 * cost.throughput_cost,
                 100.0 * cost.lowest_pair_cost,
                 100.0 * cost.highest_pair_cost
@@ -1076,6 +1096,8 @@ fn report(scenarios: &Path, out: &Path, readme: &Path) -> Result<(), Failure> {
 }
 
 fn main() -> ExitCode {
+    // Before any thread starts: the mallopt(3) settings are process-wide.
+    rig::rrd_sink::keep_large_buffers_in_heap();
     match execute(Cli::parse().command) {
         Ok(()) => ExitCode::SUCCESS,
         Err(failure) => {

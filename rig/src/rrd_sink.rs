@@ -8,6 +8,8 @@
 //!
 //! - uncompressed: the file is larger, the viewer and `rerun rrd` read it
 //!   alike (compression is a per-message flag of the format);
+//! - through [`DirectFile`]: 1 MiB blocks with `O_DIRECT`, past the page
+//!   cache, whose copying was most of the writer's CPU;
 //! - from a thread at the lowest CPU priority (nice 19), so it takes CPU the
 //!   control loop leaves over; the bounded queue in front of it still holds
 //!   the producer back when it falls behind (lockstep loses nothing);
@@ -23,6 +25,8 @@ use rerun::external::re_build_info::CrateVersion;
 use rerun::external::re_log_encoding::{Encoder, rrd::EncodingOptions};
 use rerun::external::re_log_types::LogMsg;
 use rerun::sink::{LogSink, SinkFlushError};
+
+use crate::direct_file::DirectFile;
 
 /// Messages (chunks) queued in front of the writer: about four lockstep
 /// batches (13–14 chunks of 5000 rows each, ~4 MB a batch), enough to smooth
@@ -61,10 +65,8 @@ impl RrdFileSink {
     /// Creates (truncates) `path`, writes the stream header and starts the
     /// writer thread.
     pub fn create(path: &Path) -> Result<(Self, RrdFile), String> {
-        let file = std::fs::File::create(path)
+        let file = DirectFile::create(path)
             .map_err(|error| format!("cannot create {}: {error}", path.display()))?;
-        // Unbuffered: the encoder writes whole messages (a chunk each, tens
-        // of kB), so a buffer would only add a copy.
         Self::start(file, path)
     }
 
@@ -73,12 +75,17 @@ impl RrdFileSink {
         writer: W,
         path: &Path,
     ) -> Result<(Self, RrdFile), String> {
-        let encoder = Encoder::new_eager(
+        let mut encoder = Encoder::new_eager(
             CrateVersion::LOCAL,
             EncodingOptions::PROTOBUF_UNCOMPRESSED,
             writer,
         )
         .map_err(|error| format!("cannot write {}: {error}", path.display()))?;
+        // The header may sit in the writer's block: write it now, so an
+        // unwritable file is refused here, before the run.
+        encoder
+            .flush_blocking()
+            .map_err(|error| format!("cannot write {}: {error}", path.display()))?;
         let (commands, queue) = std::sync::mpsc::sync_channel(QUEUE_MESSAGES);
         let shared = Arc::new(Shared {
             path: path.to_path_buf(),
@@ -147,6 +154,30 @@ impl RrdFile {
     /// closes the file. Call after the recording stream's last flush.
     pub fn close(self) -> Result<(), String> {
         self.shared.close()
+    }
+}
+
+/// Largest allocation glibc may serve from its heaps instead of a fresh
+/// mmap (glibc's own ceiling, `DEFAULT_MMAP_THRESHOLD_MAX` on 64-bit).
+const HEAP_SERVED_BYTES: libc::c_int = 32 << 20;
+
+/// Freed heap memory glibc keeps instead of returning it to the kernel.
+const HEAP_KEPT_BYTES: libc::c_int = 256 << 20;
+
+/// Keeps the recording's large buffers (a batch's columns, the encoded
+/// chunks: 0.1–2 MB each, new every 5000 ticks) in the heap.
+///
+/// By default glibc maps every allocation above 128 KiB afresh and unmaps
+/// it on free: each batch then costs page faults on first touch (about
+/// 11 500 per 100 000 ticks of `rig sim --rerun save`, against 2 800 with
+/// this) and a TLB shoot-down per unmap, which interrupts the other CPUs.
+/// Call before any thread starts; best effort (a refused setting only
+/// costs speed).
+pub fn keep_large_buffers_in_heap() {
+    // SAFETY: mallopt only changes allocator parameters; no memory passed.
+    unsafe {
+        libc::mallopt(libc::M_MMAP_THRESHOLD, HEAP_SERVED_BYTES);
+        libc::mallopt(libc::M_TRIM_THRESHOLD, HEAP_KEPT_BYTES);
     }
 }
 
