@@ -770,12 +770,23 @@ fn log_static_scene(
     vehicle: &VehicleParams,
     timing: bool,
 ) -> Result<(), RecorderError> {
+    // Under a prefix (`rig compare`: one per controller, every plot
+    // overlaying all of them) each line says whose it is.
+    let line_name = |line: &str| {
+        if prefix.is_empty() {
+            line.to_string()
+        } else {
+            format!("{prefix} {line}")
+        }
+    };
     let mut line_names = rerun::DynamicArchetype::new(SERIES_ARCHETYPE);
     for (name, names) in series(timing) {
         let field =
             rerun::ComponentIdentifier::try_new(format!("{name}_names")).map_err(rerun_error)?;
-        line_names =
-            line_names.with_component::<rerun::components::Name>(field, names.iter().copied());
+        line_names = line_names.with_component::<rerun::components::Name>(
+            field,
+            names.iter().map(|line| line_name(line)),
+        );
     }
     stream
         .log_static(entity(prefix, SERIES_ENTITY), &line_names)
