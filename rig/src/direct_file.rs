@@ -14,7 +14,8 @@
 //! range directly, and the kernel keeps the cache coherent with direct
 //! writes), and everything when the file system refuses `O_DIRECT` (tmpfs
 //! before Linux 6.6, some network file systems): the file is the same, only
-//! the CPU it costs differs.
+//! the CPU it costs differs. A target that is not a regular file (a FIFO, a
+//! device) is written in order through one handle, the block a buffer.
 
 use std::fs::{File, OpenOptions};
 use std::io::{self, Write};
@@ -43,23 +44,33 @@ pub struct DirectFile {
     filled: usize,
     /// File offset of the block: everything before it is written.
     committed: u64,
+    /// Regular file: blocks and tails are written at their offsets.
+    /// Otherwise (a FIFO, a device) in order, and a flushed tail is gone
+    /// from the block.
+    positional: bool,
 }
 
 impl DirectFile {
     /// Creates (truncates) `path`; direct writes if its file system allows.
     pub fn create(path: &Path) -> io::Result<Self> {
         let buffered = File::create(path)?;
-        // Refused (EINVAL) by file systems without direct I/O, and by
-        // devices: then everything goes through `buffered`.
-        let direct = OpenOptions::new()
+        if !buffered.metadata()?.file_type().is_file() {
+            return Ok(Self::with_handles(None, buffered, false));
+        }
+        let direct = match OpenOptions::new()
             .write(true)
             .custom_flags(libc::O_DIRECT)
             .open(path)
-            .ok();
-        Ok(Self::with_handles(direct, buffered))
+        {
+            Ok(direct) => Some(direct),
+            // A file system without direct I/O: everything through `buffered`.
+            Err(error) if error.raw_os_error() == Some(libc::EINVAL) => None,
+            Err(error) => return Err(error),
+        };
+        Ok(Self::with_handles(direct, buffered, true))
     }
 
-    fn with_handles(direct: Option<File>, buffered: File) -> Self {
+    fn with_handles(direct: Option<File>, buffered: File, positional: bool) -> Self {
         let storage = vec![0; BLOCK + ALIGN];
         let start = storage.as_ptr().align_offset(ALIGN);
         Self {
@@ -69,11 +80,13 @@ impl DirectFile {
             start,
             filled: 0,
             committed: 0,
+            positional,
         }
     }
 
     /// Whether full blocks are written with `O_DIRECT`.
-    pub fn is_direct(&self) -> bool {
+    #[cfg(test)]
+    fn is_direct(&self) -> bool {
         self.direct.is_some()
     }
 
@@ -82,7 +95,8 @@ impl DirectFile {
         let block = &self.storage[self.start..self.start + BLOCK];
         let written = match &self.direct {
             Some(direct) => direct.write_all_at(block, self.committed),
-            None => self.buffered.write_all_at(block, self.committed),
+            None if self.positional => self.buffered.write_all_at(block, self.committed),
+            None => (&self.buffered).write_all(block),
         };
         match written {
             Ok(()) => {}
@@ -125,11 +139,23 @@ impl Write for DirectFile {
             self.write_block()?;
         }
         if self.filled > 0 {
-            let at = self.start;
-            self.buffered
-                .write_all_at(&self.storage[at..at + self.filled], self.committed)?;
+            let tail = &self.storage[self.start..self.start + self.filled];
+            if self.positional {
+                self.buffered.write_all_at(tail, self.committed)?;
+            } else {
+                (&self.buffered).write_all(tail)?;
+                self.filled = 0;
+            }
         }
         Ok(())
+    }
+}
+
+impl Drop for DirectFile {
+    /// Writes what is left, as a `BufWriter` does; an error here has no one
+    /// to go to (callers that care flush first, as the `.rrd` sink does).
+    fn drop(&mut self) {
+        let _ = self.flush();
     }
 }
 
@@ -179,15 +205,39 @@ mod tests {
     fn the_file_holds_every_byte_written_direct_or_not() {
         let path = scratch("direct");
         let file = DirectFile::create(&path).unwrap();
+        assert!(
+            file.is_direct(),
+            "{}: its file system refused O_DIRECT; run the tests with TMPDIR on a disk",
+            path.display()
+        );
         round_trip(file, &path);
         // Through the page cache only, as on a file system without O_DIRECT.
         let path = scratch("buffered");
-        let file = DirectFile::with_handles(None, File::create(&path).unwrap());
-        assert!(!file.is_direct());
+        let file = DirectFile::with_handles(None, File::create(&path).unwrap(), true);
         round_trip(file, &path);
         for path in [scratch("direct"), scratch("buffered")] {
             std::fs::remove_dir_all(path.parent().unwrap()).unwrap();
         }
+    }
+
+    #[test]
+    fn a_fifo_gets_the_bytes_in_order() {
+        let path = scratch("fifo");
+        let c_path = std::ffi::CString::new(path.as_os_str().as_encoded_bytes()).unwrap();
+        // SAFETY: a valid NUL-terminated path; no other memory passed.
+        assert_eq!(unsafe { libc::mkfifo(c_path.as_ptr(), 0o600) }, 0);
+        let reader = {
+            let path = path.clone();
+            std::thread::spawn(move || std::fs::read(path).unwrap())
+        };
+        let mut file = DirectFile::create(&path).unwrap();
+        let bytes: Vec<u8> = (0..BLOCK + 1234).map(|i| (i % 251) as u8).collect();
+        file.write_all(&bytes[..10]).unwrap();
+        file.flush().unwrap();
+        file.write_all(&bytes[10..]).unwrap();
+        drop(file);
+        assert_eq!(reader.join().unwrap(), bytes);
+        std::fs::remove_dir_all(path.parent().unwrap()).unwrap();
     }
 
     #[test]

@@ -51,7 +51,7 @@ use plant_proc::VehicleParams;
 use plant_proc::dynamics::{ROTOR_POSITION_SIGN, SPIN_DIRECTION};
 use rerun::blueprint::{
     Blueprint, ContainerLike, Grid, Horizontal, Spatial3DView, Tabs, TimeSeriesView, Vertical,
-    Visualizer, VisualizerComponentMapping,
+    Visualizer, VisualizerComponentMapping, components::VisualizerInstructionId,
 };
 
 use rerun::external::arrow::array::{FixedSizeListArray, Float32Array};
@@ -166,8 +166,8 @@ fn scalar_values(record: &TickRecord, timing: bool, values: &mut Vec<f64>) {
     values.extend_from_slice(&disturbance.force_world_n);
     values.extend_from_slice(&disturbance.torque_body_n_m);
     if timing {
-        // Process order of TIMING_SERIES; ns → µs (a division, so whole
-        // ns stay short decimals: 118 ns is 0.118, not 0.11800000000000001).
+        // Process order of TIMING_SERIES; ns → µs (a division, then the
+        // recording's f32: 118 ns reads back as 0.118).
         let timings = [
             record.plant.timing,
             record.disturbance.timing,
@@ -515,21 +515,29 @@ pub fn blueprint(prefixes: &[&str], timing: bool) -> Blueprint {
             .with_origin("/")
             .with_contents(paths.iter().cloned());
         for path in paths {
+            let entity_path = rerun::EntityPath::from(path.as_str());
             view = view.with_overrides(
                 path,
                 names.iter().map(|name| {
-                    Visualizer::new("SeriesLines").with_mappings([
+                    let mut visualizer = Visualizer::new("SeriesLines").with_mappings([
                         VisualizerComponentMapping::new_source_component(
-                            "Scalars:scalars",
+                            rerun::Scalars::descriptor_scalars().component.as_str(),
                             series_component(name),
                         )
                         .into(),
                         VisualizerComponentMapping::new_source_component(
-                            "SeriesLines:names",
+                            rerun::SeriesLines::descriptor_names().component.as_str(),
                             series_names_component(name),
                         )
                         .into(),
-                    ])
+                    ]);
+                    // The default line colours derive from this id: a
+                    // random one (the default) recolours every recording.
+                    let index = series(true)
+                        .position(|(series_name, _)| series_name == name)
+                        .unwrap_or(usize::MAX);
+                    visualizer.id = VisualizerInstructionId::new_deterministic(&entity_path, index);
+                    visualizer
                 }),
             );
         }
@@ -1268,9 +1276,10 @@ mod tests {
     }
 
     #[test]
-    fn direct_columns_match_the_archetype_builders() {
+    fn direct_columns_match_the_builders_and_series_are_lists_per_row() {
         // The recorder builds its Arrow columns itself (no per-value
-        // conversion); they must be what the builders would have sent.
+        // conversion): the pose columns must be what the archetype builders
+        // would have sent.
         let positions = [[1.0_f32, 2.0, 3.0], [4.0, 5.0, 6.0]];
         let quaternions = [[0.0_f32, 0.0, 0.0, 1.0], [0.5, 0.5, 0.5, 0.5]];
         let built = rerun::Transform3D::update_fields()

@@ -29,10 +29,10 @@ use rerun::sink::{LogSink, SinkFlushError};
 use crate::direct_file::DirectFile;
 
 /// Messages (chunks) queued in front of the writer: about four lockstep
-/// batches (13–14 chunks of 5000 rows each, ~4 MB a batch), enough to smooth
-/// the recorder's bursts, few enough to bound memory; a full queue blocks
-/// the recorder thread, never the control loop.
-const QUEUE_MESSAGES: usize = 64;
+/// batches (5–6 chunks of up to 5000 rows each, ~2 MB a batch), enough to
+/// smooth the recorder's bursts, few enough to bound memory; a full queue
+/// blocks the recorder thread, never the control loop.
+const QUEUE_MESSAGES: usize = 24;
 
 /// nice(2) value of every recording thread: the lowest priority.
 const RECORDING_NICE: libc::c_int = 19;
@@ -157,23 +157,28 @@ impl RrdFile {
     }
 }
 
-/// Largest allocation glibc may serve from its heaps instead of a fresh
-/// mmap (glibc's own ceiling, `DEFAULT_MMAP_THRESHOLD_MAX` on 64-bit).
+/// Largest allocation glibc serves from its heaps instead of a fresh
+/// mapping (glibc's own ceiling on 64-bit); set, it also stops glibc from
+/// moving the threshold on its own.
+#[cfg(all(target_os = "linux", target_env = "gnu", target_pointer_width = "64"))]
 const HEAP_SERVED_BYTES: libc::c_int = 32 << 20;
 
-/// Freed heap memory glibc keeps instead of returning it to the kernel.
+/// Free memory at the top of a heap that glibc keeps instead of handing it
+/// back to the kernel.
+#[cfg(all(target_os = "linux", target_env = "gnu", target_pointer_width = "64"))]
 const HEAP_KEPT_BYTES: libc::c_int = 256 << 20;
 
 /// Keeps the recording's large buffers (a batch's columns, the encoded
 /// chunks: 0.1–2 MB each, new every 5000 ticks) in the heap.
 ///
-/// By default glibc maps every allocation above 128 KiB afresh and unmaps
-/// it on free: each batch then costs page faults on first touch (about
-/// 11 500 per 100 000 ticks of `rig sim --rerun save`, against 2 800 with
-/// this) and a TLB shoot-down per unmap, which interrupts the other CPUs.
-/// Call before any thread starts; best effort (a refused setting only
-/// costs speed).
+/// By default glibc hands free memory at the top of a thread's heap back to
+/// the kernel once more than its trim threshold is free, so the next
+/// batch's buffers fault their pages in again: `rig sim … --duration-s 100
+/// --rerun save` had 11 800 page faults (and 24 `madvise` calls) without
+/// this, 3 000 (and 5) with it. Call before any thread starts; best effort
+/// (a refused setting only costs speed), glibc on 64-bit Linux only.
 pub fn keep_large_buffers_in_heap() {
+    #[cfg(all(target_os = "linux", target_env = "gnu", target_pointer_width = "64"))]
     // SAFETY: mallopt only changes allocator parameters; no memory passed.
     unsafe {
         libc::mallopt(libc::M_MMAP_THRESHOLD, HEAP_SERVED_BYTES);

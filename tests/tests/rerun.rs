@@ -359,6 +359,16 @@ fn issue_5_rig_compare_records_every_controller_side_by_side() {
     let rows = rows_per_entity(&rrd);
     for controller in ["adrc", "ladrc", "pid", "pid-weak"] {
         assert_complete(&rows, &format!("/{controller}"), 1500, false);
+        // Every plot overlays all four: each line names its controller.
+        let entity = format!("/{controller}/{SERIES_ENTITY}");
+        let output = Command::new(rerun_cli())
+            .args(["rrd", "print", "-vvv", "--entity", &entity])
+            .arg(&rrd)
+            .output()
+            .expect("run rerun rrd print -vvv");
+        let text = String::from_utf8_lossy(&output.stdout);
+        let names = format!("[{controller} roll, {controller} roll ref]");
+        assert!(text.contains(&names), "{entity}: no line names {names}");
     }
     assert_blueprint(&rrd);
 }
