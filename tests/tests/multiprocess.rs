@@ -162,22 +162,35 @@ fn realtime_against_lockstep(
     let scenario = scenario_path("hover-step");
     let duration: Vec<&str> = duration_s.map_or(vec![], |s| vec!["--duration-s", s]);
     let expected = sim_telemetry(&scenario, &dir.join("sim"), &duration);
-    let out = dir.join("rt");
     // A scheduling gap of the CI machine is a miss here, not the end of the
     // run: stall detection has its own test below.
     let mut args = vec!["--mode", "realtime", "--peer-timeout-ms", "5000"];
     args.extend_from_slice(&duration);
     args.extend_from_slice(extra);
-    let output = run(&scenario, &out, &rig_id, &args);
-    assert_success(&output);
-    let timing = timing(&out);
-    assert_eq!(timing["mode"], "realtime");
-    let first_miss = timing["processes"]
-        .as_array()
-        .unwrap()
-        .iter()
-        .filter_map(|process| process["first_miss_tick"].as_u64())
-        .min();
+    // A run whose very first tick missed (the machine stalled as it
+    // started) leaves nothing to compare: run again, a bounded number of
+    // times. A run with ticks before its first miss is compared, never
+    // retried.
+    const ATTEMPTS: usize = 3;
+    let mut attempt = 1;
+    let (out, timing, first_miss) = loop {
+        let out = dir.join(format!("rt{attempt}"));
+        let output = run(&scenario, &out, &rig_id, &args);
+        assert_success(&output);
+        let timing = timing(&out);
+        assert_eq!(timing["mode"], "realtime");
+        let first_miss = timing["processes"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .filter_map(|process| process["first_miss_tick"].as_u64())
+            .min();
+        if first_miss != Some(0) || attempt == ATTEMPTS {
+            break (out, timing, first_miss);
+        }
+        eprintln!("{test}: attempt {attempt} missed its first tick; running again");
+        attempt += 1;
+    };
     let telemetry = std::fs::read_to_string(out.join("telemetry.csv")).unwrap();
     let expected = String::from_utf8(expected).unwrap();
     // Header plus every tick before the first miss (all of them without one).
@@ -185,7 +198,7 @@ fn realtime_against_lockstep(
     let compared: Vec<(&str, &str)> = telemetry.lines().zip(expected.lines()).take(rows).collect();
     assert!(
         compared.len() > 1,
-        "nothing to compare (first miss at {first_miss:?})"
+        "nothing to compare in {ATTEMPTS} runs (first miss at {first_miss:?})"
     );
     for (index, (got, want)) in compared.iter().enumerate() {
         assert_eq!(
