@@ -26,7 +26,9 @@ VENV="${QUADRIG_VENV:-/var/tmp/quadrig-venv}"
 #   can-utils         cansend / candump
 #   python3-venv      to create the venv if missing
 #   chromium          headless browser for the Rerun web-viewer screenshot test
-APT_PKGS=(qemu-system-x86 linux-image-amd64 busybox-static kmod iproute2 can-utils python3-venv chromium)
+#   curl, patch       scripts/check-vendor.sh (the vendored iceoryx2 against
+#                     its crates.io release)
+APT_PKGS=(qemu-system-x86 linux-image-amd64 busybox-static kmod iproute2 can-utils python3-venv chromium curl patch)
 
 # Pinned PyPI packages for the venv.
 PIP_PKGS=("virtme-ng==1.42" "dronecan==1.0.27" "python-can==4.6.1" "rerun-sdk==0.36.3" "websocket-client==1.8.0")

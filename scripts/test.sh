@@ -1,8 +1,9 @@
 #!/usr/bin/env bash
 # Every test of the project (the README's test command):
 #  1. installs what the tests need (idempotent; scripts/install-test-deps.sh),
-#  2. the workspace suite: `cargo test --workspace --release`,
-#  3. the vcan tier: tests/tests/vcan.rs (built with `--features vcan`),
+#  2. checks vendor/iceoryx2 is its crates.io release plus our patch,
+#  3. the workspace suite: `cargo test --workspace --release`,
+#  4. the vcan tier: tests/tests/vcan.rs (built with `--features vcan`),
 #     run one at a time on a vcan0 interface — the host's if it has one,
 #     otherwise inside a small VM with a kernel that has vcan
 #     (scripts/with-vcan.sh). A missing vcan is a failure, never a skip.
@@ -20,6 +21,9 @@ if [ "${QUADRIG_SKIP_INSTALL:-0}" != 1 ]; then
     echo "== test dependencies"
     bash scripts/install-test-deps.sh
 fi
+
+echo "== vendored crates (scripts/check-vendor.sh)"
+bash scripts/check-vendor.sh
 
 echo "== workspace tests: cargo test --workspace --release"
 cargo test --workspace --release

@@ -1,11 +1,13 @@
 //! What the iceoryx2 operations of the tick loop allocate in steady state,
 //! measured with the rig's counting allocator on a private rig id.
 //!
-//! Receive, notify and wait allocate nothing. Publishing allocates exactly
-//! one small block per sample: iceoryx2 0.10's `loan_uninit` creates a
-//! reference-counted `ChunkMutSharedState` for every loaned sample
-//! (`send_copy` loans too). This test pins that count, so a change in
-//! iceoryx2 (for better or worse) shows up here first.
+//! Publish, receive, notify and wait allocate nothing. Publishing did
+//! allocate one small block per sample in iceoryx2 0.10.0 as released: its
+//! `loan_uninit` put every loaned sample's `ChunkMutSharedState` behind a
+//! fresh reference count (`send_copy` loans too). The workspace builds
+//! iceoryx2 with that state inline for fixed-size samples
+//! (`vendor/README.md`); this test is what fails if the patch is lost, e.g.
+//! in an upgrade.
 
 use core::time::Duration;
 
@@ -73,7 +75,7 @@ fn tick_loop_transport_allocations() {
     assert_eq!(receive_allocations, 0, "receive allocates");
     assert_eq!(event_allocations, 0, "notify + wait allocate");
     assert_eq!(
-        send_allocations, ITERATIONS,
-        "iceoryx2's loan no longer allocates once per sample"
+        send_allocations, 0,
+        "publishing allocates ({send_allocations} in {ITERATIONS} sends): is vendor/iceoryx2 still patched?"
     );
 }

@@ -91,19 +91,14 @@ fn issue_3_lockstep_is_byte_identical_to_in_process_on_three_scenarios() {
             std::fs::read_to_string(dir.join(format!("{name}-sim/metrics.json"))).unwrap();
         let metrics_run = std::fs::read_to_string(out.join("metrics.json")).unwrap();
         assert_eq!(metrics_sim, metrics_run, "{name}: metrics differ");
-        // Every process ran every tick, and the rig's own code allocated
-        // nothing in steady state: the only allocation per tick is the one
-        // iceoryx2 0.10 makes per published sample (each process publishes
-        // exactly one message per tick; see rig-ipc/tests/transport_alloc.rs).
+        // Every process ran every tick and its tick loop allocated nothing
+        // in steady state (after tick 100), iceoryx2's publishing included
+        // (vendor/README.md; rig-ipc/tests/transport_alloc.rs).
         let timing = timing(&out);
         let ticks = timing["ticks"].as_u64().unwrap();
         for process in timing["processes"].as_array().unwrap() {
             assert_eq!(process["ticks"].as_u64(), Some(ticks), "{process}");
-            assert_eq!(
-                process["loop_allocations"].as_u64(),
-                Some(ticks - 100),
-                "{process}"
-            );
+            assert_eq!(process["loop_allocations"].as_u64(), Some(0), "{process}");
         }
     }
     assert_nothing_left(&rig_id);

@@ -305,6 +305,11 @@ fn lockstep_matches_run_without_can(name: &str, duration_s: &str) {
 
     let timing = timing(&out);
     let ticks = timing["ticks"].as_u64().unwrap();
+    // No process allocates in its tick loop in steady state, the bridge
+    // speaking DroneCAN and logging every frame included.
+    for process in timing["processes"].as_array().unwrap() {
+        assert_eq!(process["loop_allocations"].as_u64(), Some(0), "{process}");
+    }
     let link = &timing["esc_link"];
     assert_eq!(link["status_received"].as_u64(), Some(4 * ticks), "{link}");
     // In lockstep the ESCs speak only when commanded and the bridge waits
