@@ -421,7 +421,61 @@ mod bench {
         cost_of_medians: f64,
         lowest_pair_cost: f64,
         highest_pair_cost: f64,
+        /// CPU time (user + system, every thread) of recording one tick,
+        /// µs: the median of in-process runs that only record (no rig to
+        /// compete with), the figure the cost above follows.
+        recording_cpu_us_per_tick: f64,
     }
+
+    /// User + system CPU time of this process so far (every thread), s.
+    fn process_cpu_s() -> f64 {
+        // SAFETY: getrusage only writes the struct it is given.
+        let mut usage: libc::rusage = unsafe { std::mem::zeroed() };
+        if unsafe { libc::getrusage(libc::RUSAGE_SELF, &mut usage) } != 0 {
+            return f64::NAN;
+        }
+        let seconds = |time: libc::timeval| time.tv_sec as f64 + time.tv_usec as f64 * 1e-6;
+        seconds(usage.ru_utime) + seconds(usage.ru_stime)
+    }
+
+    /// Records `records` to an `.rrd` in this process `repetitions` times
+    /// and returns the median CPU time per tick, µs.
+    fn recording_cpu_us_per_tick(
+        scenario: &rig::Scenario,
+        records: &[rig::TickRecord],
+        repetitions: usize,
+        rrd: &Path,
+    ) -> Result<f64, Failure> {
+        let mut per_tick = Vec::with_capacity(repetitions);
+        for rep in 0..repetitions {
+            let started = process_cpu_s();
+            let session = RerunSession::open(
+                &format!("bench-cpu-{rep}"),
+                &[RerunSink::Save(rrd.to_path_buf())],
+                &[""],
+                true,
+            )
+            .map_err(Failure::output)?;
+            let mut recorder = RerunRecorder::new(
+                &session,
+                "",
+                &scenario.vehicle,
+                Delivery::Backpressure,
+                true,
+            )
+            .map_err(Failure::output)?;
+            for record in records {
+                recorder.push(record).map_err(Failure::output)?;
+            }
+            recorder.finish().map_err(Failure::output)?;
+            session.finish().map_err(Failure::output)?;
+            per_tick.push((process_cpu_s() - started) / records.len().max(1) as f64 * 1e6);
+        }
+        Ok(median(&mut per_tick))
+    }
+
+    /// In-process recordings timed for [`RerunCost::recording_cpu_us_per_tick`].
+    const RECORDING_CPU_REPETITIONS: usize = 7;
 
     fn median(values: &mut [f64]) -> f64 {
         values.sort_by(f64::total_cmp);
@@ -661,6 +715,28 @@ mod bench {
                 100.0 * (1.0 - with / without)
             );
         }
+        // 2c. The recording's own CPU per tick, without a rig to compete
+        // with: the same ticks (computed in-process, as the rig computes
+        // them), recorded in this process.
+        let recording_cpu_us = if rerun_reps > 0 {
+            let mut scenario = scenario.clone();
+            scenario.scenario.duration_s = rerun_duration_s;
+            let mut simulation = Simulation::new(&scenario).map_err(Failure::input)?;
+            let records = (0..simulation.ticks())
+                .map(|_| simulation.step())
+                .collect::<Result<Vec<_>, _>>()
+                .map_err(|error| Failure::run_failed(error.to_string()))?;
+            let cpu = recording_cpu_us_per_tick(
+                &scenario,
+                &records,
+                RECORDING_CPU_REPETITIONS,
+                &out.join("rerun-cpu.rrd"),
+            )?;
+            eprintln!("recording CPU: {cpu:.2} µs per tick");
+            cpu
+        } else {
+            f64::NAN
+        };
         let rerun_cost = (rerun_reps > 0).then(|| {
             let (lowest, highest) = pair_costs
                 .iter()
@@ -678,6 +754,7 @@ mod bench {
                 cost_of_medians: 1.0 - with / without,
                 lowest_pair_cost: lowest,
                 highest_pair_cost: highest,
+                recording_cpu_us_per_tick: recording_cpu_us,
             }
         });
 
@@ -779,6 +856,12 @@ mod bench {
                 100.0 * cost.throughput_cost,
                 100.0 * cost.lowest_pair_cost,
                 100.0 * cost.highest_pair_cost
+            );
+            println!(
+                "Recording alone: {:.2} µs of CPU per tick (median of {RECORDING_CPU_REPETITIONS} in-process recordings of {} ticks), against {:.1} µs per tick of the unrecorded lockstep rig",
+                cost.recording_cpu_us_per_tick,
+                cost.ticks_per_run,
+                1e6 / cost.lockstep_without_ticks_per_s
             );
         }
         if let Some(timing) = &report.realtime {

@@ -1,10 +1,11 @@
 //! Streaming a run to Rerun: `--rerun spawn | connect [ADDR] | save FILE.rrd`.
 //!
 //! Three layers:
-//! - [`TickColumns`], pure: turns [`TickRecord`]s into columns (one
-//!   `Vec<f32>` per scalar series, flat `f32` buffers for the poses) handed
-//!   out in batches, because Rerun copes badly with 1 kHz row-by-row
-//!   logging. The buffers become the Arrow arrays without a copy.
+//! - [`TickColumns`], pure: turns [`TickRecord`]s into a batch of `f32`
+//!   rows (one copy per tick on the loop's side), split on the recorder's
+//!   thread into columns (one `Vec<f32>` per scalar series, flat `f32`
+//!   buffers for the poses), because Rerun copes badly with 1 kHz
+//!   row-by-row logging. The columns become the Arrow arrays without a copy.
 //! - [`RerunRecorder`], one per run: batches the run's ticks (5000 in
 //!   lockstep, or 0.1 s of wall time; 100 in realtime) and hands each batch
 //!   over a bounded queue to its own thread, which sends it with
@@ -54,8 +55,11 @@ use rerun::blueprint::{
     Visualizer, VisualizerComponentMapping, components::VisualizerInstructionId,
 };
 
-use rerun::external::arrow::array::{FixedSizeListArray, Float32Array};
-use rerun::external::arrow::datatypes::DataType;
+use rerun::external::arrow::array::{
+    Array as _, ArrayRef, FixedSizeListArray, Float32Array, ListArray,
+};
+use rerun::external::arrow::buffer::{OffsetBuffer, ScalarBuffer};
+use rerun::external::arrow::datatypes::{DataType, Field};
 
 use crate::rrd_sink::{RrdFile, RrdFileSink, lower_own_priority};
 use crate::sim::TickRecord;
@@ -146,25 +150,31 @@ fn connect_url(address: &str) -> Result<String, String> {
     Ok(url)
 }
 
-/// Scalar values of one tick, [`SERIES`] after one another, then (with
-/// `timing`) [`TIMING_SERIES`].
-fn scalar_values(record: &TickRecord, timing: bool, values: &mut Vec<f64>) {
+/// Writes one tick's scalar values, [`SERIES`] after one another, then
+/// (with `timing`) [`TIMING_SERIES`], into the front of `row` (f64 → the
+/// recording's f32); returns how many it wrote.
+fn scalar_values(record: &TickRecord, timing: bool, row: &mut [f32; ROW_MAX]) -> usize {
     let truth = &record.plant.truth;
     let debug = &record.command.debug;
     let disturbance = &record.disturbance;
-    values.clear();
+    let mut length = 0;
+    let mut put = |values: &[f64]| {
+        for (slot, value) in row[length..length + values.len()].iter_mut().zip(values) {
+            *slot = *value as f32;
+        }
+        length += values.len();
+    };
     for axis in 0..3 {
-        values.push(truth.euler_rpy_rad[axis]);
-        values.push(debug.attitude_ref_rpy_rad[axis]);
+        put(&[truth.euler_rpy_rad[axis], debug.attitude_ref_rpy_rad[axis]]);
     }
-    values.extend_from_slice(&debug.eso_z1_rad);
-    values.extend_from_slice(&debug.eso_z2_rad_s);
-    values.extend_from_slice(&debug.eso_z3_rad_s2);
-    values.extend_from_slice(&record.command.rotor_speed_cmd_rad_s);
-    values.extend_from_slice(&record.esc.rotor_speed_rad_s);
-    values.extend_from_slice(&disturbance.wind_world_m_s);
-    values.extend_from_slice(&disturbance.force_world_n);
-    values.extend_from_slice(&disturbance.torque_body_n_m);
+    put(&debug.eso_z1_rad);
+    put(&debug.eso_z2_rad_s);
+    put(&debug.eso_z3_rad_s2);
+    put(&record.command.rotor_speed_cmd_rad_s);
+    put(&record.esc.rotor_speed_rad_s);
+    put(&disturbance.wind_world_m_s);
+    put(&disturbance.force_world_n);
+    put(&disturbance.torque_body_n_m);
     if timing {
         // Process order of TIMING_SERIES; ns → µs (a division, then the
         // recording's f32: 118 ns reads back as 0.118).
@@ -174,9 +184,10 @@ fn scalar_values(record: &TickRecord, timing: bool, values: &mut Vec<f64>) {
             record.command.timing,
             record.esc.timing,
         ];
-        values.extend(timings.iter().map(|t| t.lateness_ns as f64 / 1000.0));
-        values.extend(timings.iter().map(|t| t.execution_ns as f64 / 1000.0));
+        put(&timings.map(|t| t.lateness_ns as f64 / 1000.0));
+        put(&timings.map(|t| t.execution_ns as f64 / 1000.0));
     }
+    length
 }
 
 /// The scalar series, all in one entity (`series` under the recorder's
@@ -266,12 +277,44 @@ pub fn series(
     )
 }
 
-/// Column buffers for a batch of ticks, laid out as Arrow wants them (the
-/// Rerun thread hands them over without a copy).
-#[derive(Default)]
+/// Values per row after the scalars: position (3), attitude x y z w (4),
+/// reference position (3), wind (3).
+const POSE_WIDTH: usize = 13;
+
+/// The widest row: every series with timing, then the pose part.
+const ROW_MAX: usize = 64;
+
+const _: () = {
+    let mut scalars = 0;
+    let mut index = 0;
+    while index < SERIES.len() {
+        scalars += SERIES[index].1.len();
+        index += 1;
+    }
+    assert!(scalars + TIMING_SERIES[0].1.len() + POSE_WIDTH <= ROW_MAX);
+};
+
+/// A batch of ticks as the control loop's side builds it: one row of `f32`
+/// per tick, copied in one go into a buffer reserved for the whole batch.
+/// The loop's thread does no more than that per tick; the recorder's
+/// thread splits the rows into Arrow's columns ([`TickColumns::split`]).
 pub struct TickColumns {
     pub ticks: Vec<i64>,
     pub sim_time_ns: Vec<i64>,
+    /// Row after row: the scalar values ([`scalar_values`]), then position
+    /// x y z (m, world), attitude x y z w, reference position x y z (m),
+    /// wind x y z (m/s, world).
+    rows: Vec<f32>,
+    /// The deck's rows: only ticks with a valid deck observation.
+    pub deck: DeckColumns,
+    timing: bool,
+    scalar_width: usize,
+    capacity_ticks: usize,
+}
+
+/// A batch split into the columns Rerun is sent (the buffers become the
+/// Arrow arrays without a copy).
+pub struct SplitColumns {
     /// `series[i]` holds the values of the `i`-th of [`series`], row after row.
     pub series: Vec<Vec<f32>>,
     /// Vehicle position, x y z per tick.
@@ -283,13 +326,9 @@ pub struct TickColumns {
     /// `wind_origins`.
     pub wind_arrows: Vec<f32>,
     pub wind_origins: Vec<f32>,
-    /// The deck's rows: only ticks with a valid deck observation.
-    pub deck: DeckColumns,
-    timing: bool,
-    scratch: Vec<f64>,
 }
 
-/// Deck pose per tick it was observed (flat, as [`TickColumns`]).
+/// Deck pose per tick it was observed (flat, as [`SplitColumns`]).
 #[derive(Default)]
 pub struct DeckColumns {
     pub ticks: Vec<i64>,
@@ -316,12 +355,19 @@ fn deck_rotation_xyzw(roll_rad: f64, pitch_rad: f64) -> [f32; 4] {
 }
 
 impl TickColumns {
-    /// Empty columns; `timing`: also the [`TIMING_SERIES`].
-    pub fn new(timing: bool) -> Self {
+    /// Empty columns with room for `capacity_ticks` ticks (a batch grows
+    /// past it without harm, by reallocating); `timing`: also the
+    /// [`TIMING_SERIES`].
+    pub fn new(timing: bool, capacity_ticks: usize) -> Self {
+        let scalar_width = series(timing).map(|(_, names)| names.len()).sum();
         Self {
-            series: vec![Vec::new(); series(timing).count()],
+            ticks: Vec::with_capacity(capacity_ticks),
+            sim_time_ns: Vec::with_capacity(capacity_ticks),
+            rows: Vec::with_capacity(capacity_ticks * (scalar_width + POSE_WIDTH)),
+            deck: DeckColumns::default(),
             timing,
-            ..Default::default()
+            scalar_width,
+            capacity_ticks,
         }
     }
 
@@ -330,31 +376,36 @@ impl TickColumns {
         let sim_time_ns = record.plant.stamp.sim_time_ns as i64;
         self.ticks.push(tick);
         self.sim_time_ns.push(sim_time_ns);
-        let mut values = std::mem::take(&mut self.scratch);
-        scalar_values(record, self.timing, &mut values);
-        let mut rest = values.as_slice();
-        for (column, (_, names)) in self.series.iter_mut().zip(series(self.timing)) {
-            let (row, tail) = rest.split_at(names.len().min(rest.len()));
-            column.extend(row.iter().map(|value| *value as f32));
-            rest = tail;
-        }
-        self.scratch = values;
+        let mut row = [0.0_f32; ROW_MAX];
+        let scalars = scalar_values(record, self.timing, &mut row);
         let truth = &record.plant.truth;
-        let position = to_f32(truth.position_world_m);
-        self.positions.extend_from_slice(&position);
         let [w, x, y, z] = truth.attitude_wxyz;
-        self.rotations_xyzw
-            .extend_from_slice(&[x as f32, y as f32, z as f32, w as f32]);
-        self.reference_positions
-            .push(to_f32(record.command.debug.position_ref_world_m));
-        self.wind_arrows.extend(
-            to_f32(record.disturbance.wind_world_m_s).map(|value| value * WIND_ARROW_M_PER_M_S),
-        );
-        // Above the vehicle, clear of the rotor discs.
-        self.wind_origins
-            .extend_from_slice(&[position[0], position[1], position[2] + 0.3]);
+        let reference = &record.command.debug.position_ref_world_m;
+        let wind = &record.disturbance.wind_world_m_s;
+        let pose = [
+            truth.position_world_m[0],
+            truth.position_world_m[1],
+            truth.position_world_m[2],
+            x,
+            y,
+            z,
+            w,
+            reference[0],
+            reference[1],
+            reference[2],
+            wind[0],
+            wind[1],
+            wind[2],
+        ];
+        for (slot, value) in row[scalars..scalars + POSE_WIDTH].iter_mut().zip(pose) {
+            *slot = value as f32;
+        }
+        self.rows.extend_from_slice(&row[..scalars + POSE_WIDTH]);
         let deck = &record.disturbance.deck;
         if deck.is_valid() {
+            if self.deck.ticks.capacity() == 0 {
+                self.deck = DeckColumns::with_capacity(self.capacity_ticks);
+            }
             self.deck.ticks.push(tick);
             self.deck.sim_time_ns.push(sim_time_ns);
             self.deck
@@ -377,10 +428,63 @@ impl TickColumns {
         self.ticks.is_empty()
     }
 
-    /// Hands out the batch and starts an empty one.
+    /// Hands out the batch and starts an empty one of the same capacity.
     pub fn take(&mut self) -> Self {
-        let timing = self.timing;
-        std::mem::replace(self, Self::new(timing))
+        let empty = Self::new(self.timing, self.capacity_ticks);
+        std::mem::replace(self, empty)
+    }
+
+    /// The rows as Rerun's columns (on the recorder's thread).
+    pub fn split(&self) -> SplitColumns {
+        let rows = self.len();
+        let widths: Vec<usize> = series(self.timing).map(|(_, names)| names.len()).collect();
+        let mut series: Vec<Vec<f32>> = widths
+            .iter()
+            .map(|width| Vec::with_capacity(rows * width))
+            .collect();
+        let mut split = SplitColumns {
+            series: Vec::new(),
+            positions: Vec::with_capacity(rows * 3),
+            rotations_xyzw: Vec::with_capacity(rows * 4),
+            reference_positions: Vec::with_capacity(rows),
+            wind_arrows: Vec::with_capacity(rows * 3),
+            wind_origins: Vec::with_capacity(rows * 3),
+        };
+        for row in self.rows.chunks_exact(self.scalar_width + POSE_WIDTH) {
+            let (scalars, pose) = row.split_at(self.scalar_width);
+            let mut rest = scalars;
+            for (column, width) in series.iter_mut().zip(&widths) {
+                let (values, tail) = rest.split_at(*width);
+                column.extend_from_slice(values);
+                rest = tail;
+            }
+            let position = &pose[0..3];
+            split.positions.extend_from_slice(position);
+            split.rotations_xyzw.extend_from_slice(&pose[3..7]);
+            split.reference_positions.push([pose[7], pose[8], pose[9]]);
+            split.wind_arrows.extend(
+                pose[10..13]
+                    .iter()
+                    .map(|value| value * WIND_ARROW_M_PER_M_S),
+            );
+            // Above the vehicle, clear of the rotor discs.
+            split
+                .wind_origins
+                .extend_from_slice(&[position[0], position[1], position[2] + 0.3]);
+        }
+        split.series = series;
+        split
+    }
+}
+
+impl DeckColumns {
+    fn with_capacity(ticks: usize) -> Self {
+        Self {
+            ticks: Vec::with_capacity(ticks),
+            sim_time_ns: Vec::with_capacity(ticks),
+            positions: Vec::with_capacity(ticks * 3),
+            rotations_xyzw: Vec::with_capacity(ticks * 4),
+        }
     }
 }
 
@@ -687,7 +791,7 @@ impl RerunRecorder {
             })
             .map_err(|error| RecorderError::Worker(error.to_string()))?;
         Ok(Self {
-            columns: TickColumns::new(timing),
+            columns: TickColumns::new(timing, delivery.batch_ticks()),
             batch_started: Instant::now(),
             delivery,
             sender: Some(sender),
@@ -907,6 +1011,7 @@ struct BatchSender {
     actual_path: String,
     reference_path: String,
     trail: Trail,
+    offsets: SharedOffsets,
     ticks_sent: u64,
 }
 
@@ -992,17 +1097,65 @@ fn timelines(ticks: Vec<i64>, sim_time_ns: Vec<i64>) -> [rerun::TimeColumn; 2] {
     ]
 }
 
+/// List offsets of a batch's columns: one buffer per list width, shared by
+/// every column of that shape (Arrow buffers are reference-counted), built
+/// once per batch length instead of once per column from list lengths.
+#[derive(Default)]
+struct SharedOffsets {
+    rows: usize,
+    by_width: Vec<(usize, OffsetBuffer<i32>)>,
+}
+
+impl SharedOffsets {
+    /// Offsets of `rows` lists of `width` values each.
+    fn get(&mut self, rows: usize, width: usize) -> Result<OffsetBuffer<i32>, RecorderError> {
+        if rows != self.rows {
+            self.rows = rows;
+            self.by_width.clear();
+        }
+        if let Some((_, offsets)) = self.by_width.iter().find(|(w, _)| *w == width) {
+            return Ok(offsets.clone());
+        }
+        if i32::try_from(rows * width).is_err() {
+            return Err(RecorderError::Rerun(format!(
+                "a batch of {rows} rows of {width} values is too long for Arrow's i32 offsets"
+            )));
+        }
+        let offsets: Vec<i32> = (0..=rows).map(|row| (row * width) as i32).collect();
+        let offsets = OffsetBuffer::new(ScalarBuffer::from(offsets));
+        self.by_width.push((width, offsets.clone()));
+        Ok(offsets)
+    }
+}
+
+/// A list column over `values` (as Rerun's own `partitioned` builds it:
+/// nullable list items, no list nulls).
+fn list_column(
+    values: ArrayRef,
+    offsets: OffsetBuffer<i32>,
+    descriptor: rerun::ComponentDescriptor,
+) -> Result<rerun::SerializedComponentColumn, RecorderError> {
+    let field = Arc::new(Field::new_list_field(values.data_type().clone(), true));
+    let list_array = ListArray::try_new(field, offsets, values, None).map_err(rerun_error)?;
+    Ok(rerun::SerializedComponentColumn::new(
+        list_array, descriptor,
+    ))
+}
+
 /// A Scalars column of `width` values per row, from the values row after
 /// row (no copy: the buffer becomes the Arrow array).
 fn scalar_column(
     values: Vec<f32>,
     width: usize,
     descriptor: rerun::ComponentDescriptor,
+    offsets: &mut SharedOffsets,
 ) -> Result<rerun::SerializedComponentColumn, RecorderError> {
     let rows = values.len() / width.max(1);
-    rerun::SerializedComponentBatch::new(Arc::new(Float32Array::from(values)), descriptor)
-        .partitioned(std::iter::repeat_n(width, rows))
-        .map_err(rerun_error)
+    list_column(
+        Arc::new(Float32Array::from(values)),
+        offsets.get(rows, width)?,
+        descriptor,
+    )
 }
 
 /// A column of one fixed-size f32 vector per row (component `C`: a
@@ -1012,6 +1165,7 @@ fn scalar_column(
 fn vector_column<C: rerun::Loggable>(
     flat: Vec<f32>,
     descriptor: rerun::ComponentDescriptor,
+    offsets: &mut SharedOffsets,
 ) -> Result<rerun::SerializedComponentColumn, RecorderError> {
     let DataType::FixedSizeList(field, size) = C::arrow_datatype() else {
         return Err(RecorderError::Rerun(format!(
@@ -1021,9 +1175,8 @@ fn vector_column<C: rerun::Loggable>(
     };
     let array = FixedSizeListArray::try_new(field, size, Arc::new(Float32Array::from(flat)), None)
         .map_err(rerun_error)?;
-    rerun::SerializedComponentBatch::new(Arc::new(array), descriptor)
-        .column_of_unit_batches()
-        .map_err(rerun_error)
+    let rows = array.len();
+    list_column(Arc::new(array), offsets.get(rows, 1)?, descriptor)
 }
 
 /// Transform3D columns of a pose per row: translation (x y z) and rotation
@@ -1032,15 +1185,18 @@ fn vector_column<C: rerun::Loggable>(
 fn pose_columns(
     positions: Vec<f32>,
     rotations_xyzw: Vec<f32>,
+    offsets: &mut SharedOffsets,
 ) -> Result<[rerun::SerializedComponentColumn; 2], RecorderError> {
     Ok([
         vector_column::<rerun::components::Translation3D>(
             positions,
             rerun::Transform3D::descriptor_translation(),
+            offsets,
         )?,
         vector_column::<rerun::components::RotationQuat>(
             rotations_xyzw,
             rerun::Transform3D::descriptor_quaternion(),
+            offsets,
         )?,
     ])
 }
@@ -1059,6 +1215,7 @@ impl BatchSender {
             actual_path: entity(prefix, "world/trajectory/actual"),
             reference_path: entity(prefix, "world/trajectory/reference"),
             trail: Trail::default(),
+            offsets: SharedOffsets::default(),
             ticks_sent: 0,
         }
     }
@@ -1078,12 +1235,20 @@ impl BatchSender {
             return Ok(());
         }
         let rows = batch.len();
+        let SplitColumns {
+            series,
+            positions,
+            rotations_xyzw,
+            reference_positions,
+            wind_arrows,
+            wind_origins,
+        } = batch.split();
         let strips: Vec<TrailStrip> = batch
             .ticks
             .iter()
             .zip(&batch.sim_time_ns)
-            .zip(batch.positions.chunks_exact(3))
-            .zip(&batch.reference_positions)
+            .zip(positions.chunks_exact(3))
+            .zip(&reference_positions)
             .filter_map(|(((tick, sim_time_ns), position), reference)| {
                 self.trail.push(
                     *tick,
@@ -1096,11 +1261,6 @@ impl BatchSender {
         let TickColumns {
             ticks,
             sim_time_ns,
-            series,
-            positions,
-            rotations_xyzw,
-            wind_arrows,
-            wind_origins,
             deck,
             ..
         } = batch;
@@ -1110,7 +1270,9 @@ impl BatchSender {
             .series
             .iter()
             .zip(series)
-            .map(|((descriptor, width), values)| scalar_column(values, *width, descriptor.clone()))
+            .map(|((descriptor, width), values)| {
+                scalar_column(values, *width, descriptor.clone(), &mut self.offsets)
+            })
             .collect::<Result<Vec<_>, _>>()?;
         self.stream
             .send_columns(self.series_path.as_str(), times.clone(), columns)
@@ -1119,7 +1281,7 @@ impl BatchSender {
             .send_columns(
                 self.vehicle_path.as_str(),
                 times.clone(),
-                pose_columns(positions, rotations_xyzw)?,
+                pose_columns(positions, rotations_xyzw, &mut self.offsets)?,
             )
             .map_err(rerun_error)?;
         self.stream
@@ -1130,10 +1292,12 @@ impl BatchSender {
                     vector_column::<rerun::components::Vector3D>(
                         wind_arrows,
                         rerun::Arrows3D::descriptor_vectors(),
+                        &mut self.offsets,
                     )?,
                     vector_column::<rerun::components::Position3D>(
                         wind_origins,
                         rerun::Arrows3D::descriptor_origins(),
+                        &mut self.offsets,
                     )?,
                 ],
             )
@@ -1143,7 +1307,7 @@ impl BatchSender {
                 .send_columns(
                     self.deck_path.as_str(),
                     timelines(deck.ticks, deck.sim_time_ns),
-                    pose_columns(deck.positions, deck.rotations_xyzw)?,
+                    pose_columns(deck.positions, deck.rotations_xyzw, &mut self.offsets)?,
                 )
                 .map_err(rerun_error)?;
         }
@@ -1243,35 +1407,45 @@ mod tests {
     #[test]
     fn every_series_gets_one_value_per_tick() {
         for timing in [false, true] {
-            let mut columns = TickColumns::new(timing);
+            let mut columns = TickColumns::new(timing, 2);
             let mut record = TickRecord::default();
             for tick in 0..5 {
                 record.plant.stamp.tick = tick;
+                record.plant.truth.position_world_m = [tick as f64, 2.0, 3.0];
+                record.plant.truth.attitude_wxyz = [1.0, 0.0, 0.0, 0.0];
+                record.disturbance.wind_world_m_s = [10.0, 0.0, -20.0];
+                record.command.debug.position_ref_world_m = [4.0, 5.0, 6.0];
                 record.esc.timing.execution_ns = 1500;
                 columns.push(&record);
             }
-            let mut values = Vec::new();
-            scalar_values(&record, timing, &mut values);
+            let mut row = [0.0; ROW_MAX];
             let width: usize = series(timing).map(|(_, names)| names.len()).sum();
-            assert_eq!(values.len(), width);
-            assert_eq!(columns.series.len(), series(timing).count());
-            for (column, (path, names)) in columns.series.iter().zip(series(timing)) {
+            assert_eq!(scalar_values(&record, timing, &mut row), width);
+            let split = columns.split();
+            assert_eq!(split.series.len(), series(timing).count());
+            for (column, (path, names)) in split.series.iter().zip(series(timing)) {
                 assert_eq!(column.len(), 5 * names.len(), "{path}");
             }
             if timing {
                 // µs; lateness, then execution, in process order: the ESC
                 // bridge's execution is the last line.
-                let timing = columns.series.last().unwrap();
+                let timing = split.series.last().unwrap();
                 assert_eq!(&timing[..8], &[0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 1.5]);
             }
-            assert_eq!(columns.positions.len(), 5 * 3);
-            assert_eq!(columns.rotations_xyzw.len(), 5 * 4);
-            assert_eq!(columns.wind_origins.len(), columns.wind_arrows.len());
+            // Each tick's pose part lands in its own column, in tick order
+            // (the batch grew past its reserved 2 ticks).
+            assert_eq!(split.positions.len(), 5 * 3);
+            assert_eq!(&split.positions[12..], &[4.0, 2.0, 3.0]);
+            assert_eq!(split.rotations_xyzw.len(), 5 * 4);
+            assert_eq!(&split.rotations_xyzw[..4], &[0.0, 0.0, 0.0, 1.0]);
+            assert_eq!(split.reference_positions, vec![[4.0, 5.0, 6.0]; 5]);
+            assert_eq!(&split.wind_arrows[..3], &[1.0, 0.0, -2.0]);
+            assert_eq!(&split.wind_origins[12..], &[4.0, 2.0, 3.3]);
             assert!(columns.deck.ticks.is_empty(), "no deck, no deck rows");
             let batch = columns.take();
             assert_eq!(batch.len(), 5);
             assert!(columns.is_empty());
-            assert_eq!(columns.series.len(), series(timing).count());
+            assert_eq!(columns.split().series.len(), series(timing).count());
         }
     }
 
@@ -1288,7 +1462,8 @@ mod tests {
             .columns_of_unit_batches()
             .unwrap()
             .collect::<Vec<_>>();
-        let direct = pose_columns(positions.concat(), quaternions.concat()).unwrap();
+        let mut offsets = SharedOffsets::default();
+        let direct = pose_columns(positions.concat(), quaternions.concat(), &mut offsets).unwrap();
         for column in &direct {
             let twin = built
                 .iter()
@@ -1302,9 +1477,9 @@ mod tests {
         }
         // A series column: one list of `width` values per row, under the
         // series' own component.
-        use rerun::external::arrow::array::Array as _;
         let values = vec![0.1_f32, 0.2, 0.3, 0.4, 0.5, 0.6];
-        let direct = scalar_column(values.clone(), 3, series_descriptor("eso_z1")).unwrap();
+        let direct =
+            scalar_column(values.clone(), 3, series_descriptor("eso_z1"), &mut offsets).unwrap();
         assert_eq!(direct.descriptor.component.as_str(), "quadrig:eso_z1");
         assert_eq!(series_component("eso_z1"), "quadrig:eso_z1");
         assert_eq!(direct.list_array.len(), 2);
