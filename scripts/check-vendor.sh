@@ -13,8 +13,15 @@ patch_file="$PWD/vendor/iceoryx2-0.10.0-inline-chunk-state.patch"
 
 work=$(mktemp -d)
 trap 'rm -rf "$work"' EXIT
-curl -fsSL --retry 3 --max-time 120 -o "$work/crate.tar.gz" \
-    "https://static.crates.io/crates/$crate/$version/download"
+# The release from cargo's download cache if an earlier build fetched it,
+# else from crates.io; either way it must have the index's checksum.
+cached=$(ls "${CARGO_HOME:-$HOME/.cargo}"/registry/cache/*/"$crate-$version.crate" 2>/dev/null | head -n 1 || true)
+if [ -n "$cached" ]; then
+    cp "$cached" "$work/crate.tar.gz"
+else
+    curl -fsSL --retry 3 --max-time 120 -o "$work/crate.tar.gz" \
+        "https://static.crates.io/crates/$crate/$version/download"
+fi
 echo "$sha256  $work/crate.tar.gz" | sha256sum --check --quiet -
 tar -xzf "$work/crate.tar.gz" -C "$work"
 upstream="$work/$crate-$version"

@@ -291,7 +291,12 @@ const _: () = {
         scalars += SERIES[index].1.len();
         index += 1;
     }
-    assert!(scalars + TIMING_SERIES[0].1.len() + POSE_WIDTH <= ROW_MAX);
+    let mut index = 0;
+    while index < TIMING_SERIES.len() {
+        scalars += TIMING_SERIES[index].1.len();
+        index += 1;
+    }
+    assert!(scalars + POSE_WIDTH <= ROW_MAX);
 };
 
 /// A batch of ticks as the control loop's side builds it: one row of `f32`
@@ -378,6 +383,8 @@ impl TickColumns {
         self.sim_time_ns.push(sim_time_ns);
         let mut row = [0.0_f32; ROW_MAX];
         let scalars = scalar_values(record, self.timing, &mut row);
+        // `split` cuts rows by `scalar_width`: a mismatch would shift columns.
+        debug_assert_eq!(scalars, self.scalar_width);
         let truth = &record.plant.truth;
         let [w, x, y, z] = truth.attitude_wxyz;
         let reference = &record.command.debug.position_ref_world_m;
@@ -1097,23 +1104,26 @@ fn timelines(ticks: Vec<i64>, sim_time_ns: Vec<i64>) -> [rerun::TimeColumn; 2] {
     ]
 }
 
-/// List offsets of a batch's columns: one buffer per list width, shared by
-/// every column of that shape (Arrow buffers are reference-counted), built
-/// once per batch length instead of once per column from list lengths.
+/// List offsets of a batch's columns: one buffer per (rows, width), shared
+/// by every column of that shape (Arrow buffers are reference-counted),
+/// instead of one per column built from list lengths. A batch asks for a few
+/// shapes (its rows, and the deck's rows when a deck is seen); the cache
+/// keeps the last few.
 #[derive(Default)]
 struct SharedOffsets {
-    rows: usize,
-    by_width: Vec<(usize, OffsetBuffer<i32>)>,
+    shapes: Vec<((usize, usize), OffsetBuffer<i32>)>,
 }
 
 impl SharedOffsets {
+    const SHAPES_KEPT: usize = 8;
+
     /// Offsets of `rows` lists of `width` values each.
     fn get(&mut self, rows: usize, width: usize) -> Result<OffsetBuffer<i32>, RecorderError> {
-        if rows != self.rows {
-            self.rows = rows;
-            self.by_width.clear();
-        }
-        if let Some((_, offsets)) = self.by_width.iter().find(|(w, _)| *w == width) {
+        if let Some((_, offsets)) = self
+            .shapes
+            .iter()
+            .find(|(shape, _)| *shape == (rows, width))
+        {
             return Ok(offsets.clone());
         }
         if i32::try_from(rows * width).is_err() {
@@ -1123,7 +1133,10 @@ impl SharedOffsets {
         }
         let offsets: Vec<i32> = (0..=rows).map(|row| (row * width) as i32).collect();
         let offsets = OffsetBuffer::new(ScalarBuffer::from(offsets));
-        self.by_width.push((width, offsets.clone()));
+        if self.shapes.len() == Self::SHAPES_KEPT {
+            self.shapes.remove(0);
+        }
+        self.shapes.push(((rows, width), offsets.clone()));
         Ok(offsets)
     }
 }
@@ -1484,6 +1497,18 @@ mod tests {
         assert_eq!(series_component("eso_z1"), "quadrig:eso_z1");
         assert_eq!(direct.list_array.len(), 2);
         assert_eq!(direct.list_array.value_offsets(), &[0, 3, 6]);
+        let built = rerun::SerializedComponentBatch::new(
+            Arc::new(Float32Array::from(values.clone())),
+            series_descriptor("eso_z1"),
+        )
+        .partitioned(std::iter::repeat_n(3, 2))
+        .unwrap();
+        assert_eq!(built.list_array, direct.list_array, "as Rerun builds it");
+        // The offsets are shared by shape, across the batch's columns.
+        let again = offsets.get(2, 3).unwrap();
+        assert_eq!(again.as_ref(), direct.list_array.value_offsets());
+        assert_eq!(offsets.get(5, 3).unwrap().as_ref(), &[0, 3, 6, 9, 12, 15]);
+        assert_eq!(offsets.get(2, 3).unwrap().as_ref(), &[0, 3, 6]);
         let flat = direct.list_array.values();
         let flat = flat.as_any().downcast_ref::<Float32Array>().unwrap();
         assert_eq!(flat.values().as_ref(), values.as_slice());

@@ -207,6 +207,11 @@ fn realtime_against_lockstep(
             "a realtime run without misses must equal lockstep"
         );
     }
+    // Realtime tick loops allocate nothing in steady state either, deadline
+    // misses (and their warnings) included.
+    for process in timing["processes"].as_array().unwrap() {
+        assert_eq!(process["loop_allocations"].as_u64(), Some(0), "{process}");
+    }
     remove_rig_files(&rig_id);
     let _ = std::fs::remove_dir_all(dir);
     timing
