@@ -438,6 +438,25 @@ mod bench {
         seconds(usage.ru_utime) + seconds(usage.ru_stime)
     }
 
+    /// A lockstep recording (with per-tick timing) of one run to `rrd`, as
+    /// `rig run --rerun save` makes it.
+    fn open_recording(
+        recording: &str,
+        rrd: &Path,
+        vehicle: &plant_proc::VehicleParams,
+    ) -> Result<(RerunSession, RerunRecorder), Failure> {
+        let session = RerunSession::open(
+            recording,
+            &[RerunSink::Save(rrd.to_path_buf())],
+            &[""],
+            true,
+        )
+        .map_err(Failure::output)?;
+        let recorder = RerunRecorder::new(&session, "", vehicle, Delivery::Backpressure, true)
+            .map_err(Failure::output)?;
+        Ok((session, recorder))
+    }
+
     /// Records `records` to an `.rrd` in this process `repetitions` times
     /// and returns the median CPU time per tick, µs.
     fn recording_cpu_us_per_tick(
@@ -449,21 +468,8 @@ mod bench {
         let mut per_tick = Vec::with_capacity(repetitions);
         for rep in 0..repetitions {
             let started = process_cpu_s();
-            let session = RerunSession::open(
-                &format!("bench-cpu-{rep}"),
-                &[RerunSink::Save(rrd.to_path_buf())],
-                &[""],
-                true,
-            )
-            .map_err(Failure::output)?;
-            let mut recorder = RerunRecorder::new(
-                &session,
-                "",
-                &scenario.vehicle,
-                Delivery::Backpressure,
-                true,
-            )
-            .map_err(Failure::output)?;
+            let (session, mut recorder) =
+                open_recording(&format!("bench-cpu-{rep}"), rrd, &scenario.vehicle)?;
             for record in records {
                 recorder.push(record).map_err(Failure::output)?;
             }
@@ -662,21 +668,8 @@ mod bench {
         };
         let run_recorded = |rep: usize| -> Result<f64, Failure> {
             let rrd = out.join(format!("rerun-on/run{rep}.rrd"));
-            let session = RerunSession::open(
-                &format!("bench-{rep}"),
-                &[RerunSink::Save(rrd.clone())],
-                &[""],
-                true,
-            )
-            .map_err(Failure::output)?;
-            let recorder = RerunRecorder::new(
-                &session,
-                "",
-                &scenario.vehicle,
-                Delivery::Backpressure,
-                true,
-            )
-            .map_err(Failure::output)?;
+            let (session, recorder) =
+                open_recording(&format!("bench-{rep}"), &rrd, &scenario.vehicle)?;
             let recorded = launch_measured(
                 rig_argv(&scenario_arg, id, spin_us, rerun_duration_s, &[]),
                 &out.join("rerun-on"),
