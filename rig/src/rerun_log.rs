@@ -445,12 +445,11 @@ impl TickColumns {
     pub fn split(&self) -> SplitColumns {
         let rows = self.len();
         let widths: Vec<usize> = series(self.timing).map(|(_, names)| names.len()).collect();
-        let mut series: Vec<Vec<f32>> = widths
-            .iter()
-            .map(|width| Vec::with_capacity(rows * width))
-            .collect();
         let mut split = SplitColumns {
-            series: Vec::new(),
+            series: widths
+                .iter()
+                .map(|width| Vec::with_capacity(rows * width))
+                .collect(),
             positions: Vec::with_capacity(rows * 3),
             rotations_xyzw: Vec::with_capacity(rows * 4),
             reference_positions: Vec::with_capacity(rows),
@@ -460,7 +459,7 @@ impl TickColumns {
         for row in self.rows.chunks_exact(self.scalar_width + POSE_WIDTH) {
             let (scalars, pose) = row.split_at(self.scalar_width);
             let mut rest = scalars;
-            for (column, width) in series.iter_mut().zip(&widths) {
+            for (column, width) in split.series.iter_mut().zip(&widths) {
                 let (values, tail) = rest.split_at(*width);
                 column.extend_from_slice(values);
                 rest = tail;
@@ -479,7 +478,6 @@ impl TickColumns {
                 .wind_origins
                 .extend_from_slice(&[position[0], position[1], position[2] + 0.3]);
         }
-        split.series = series;
         split
     }
 }
