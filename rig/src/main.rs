@@ -116,7 +116,7 @@ enum Command {
         /// Pairs of lockstep runs, one without and one with `--rerun save`
         /// (every other pair in the other order), for the recording's cost
         /// (0: skip).
-        #[arg(long, default_value_t = 15)]
+        #[arg(long, default_value_t = 31)]
         rerun_reps: usize,
         /// Ticks per run of the recording's cost: longer than `--ticks`,
         /// since the cost shows in the steady state of batches going out.

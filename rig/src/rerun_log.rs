@@ -1,17 +1,20 @@
 //! Streaming a run to Rerun: `--rerun spawn | connect [ADDR] | save FILE.rrd`.
 //!
 //! Three layers:
-//! - [`TickColumns`], pure: turns [`TickRecord`]s into a batch of `f32`
-//!   rows (one copy per tick on the loop's side), split on the recorder's
-//!   thread into columns (one `Vec<f32>` per scalar series, flat `f32`
-//!   buffers for the poses), because Rerun copes badly with 1 kHz
-//!   row-by-row logging. The columns become the Arrow arrays without a copy.
-//! - [`RerunRecorder`], one per run: batches the run's ticks (5000 in
+//! - [`TickColumns`], pure: appends each [`TickRecord`] to the columns Rerun
+//!   is sent (one `Vec<f32>` per scalar series, flat `f32` buffers for the
+//!   poses), reserved for the whole batch, because Rerun copes badly with
+//!   1 kHz row-by-row logging. The columns become the Arrow arrays without
+//!   a copy.
+//! - [`RerunRecorder`], one per run: batches the run's ticks (10 000 in
 //!   lockstep, or 0.1 s of wall time; 100 in realtime) and hands each batch
-//!   over a bounded queue to its own thread, which sends it with
-//!   `send_columns` on the `tick` and `sim_time` timelines. Every recording
-//!   thread runs at nice 19 (`rrd_sink::lower_own_priority`). The Rerun SDK
-//!   blocks (it never drops) when a sink is slow, so the queue decides what
+//!   over a bounded queue to its own thread, which builds one chunk per
+//!   entity on the `tick` and `sim_time` timelines. With only `save` sinks
+//!   that thread also encodes the chunks into the files itself
+//!   (`rrd_sink::RrdAppender`); with a viewer among the sinks they go
+//!   through the recording stream. Every recording thread runs at nice 19
+//!   (`rrd_sink::lower_own_priority`). The Rerun SDK and our file writes
+//!   block (they never drop) when a sink is slow, so the queue decides what
 //!   the run feels: [`Delivery::Backpressure`] (lockstep) waits — every tick
 //!   is recorded and the rig's own backpressure holds the loop; with
 //!   [`Delivery::DropWhenFull`] (realtime) a full queue drops the batch and
@@ -22,13 +25,13 @@
 //!
 //! Entity layout under a recorder's prefix (world frame Z up, FLU body;
 //! motor numbering and positions as `plant_proc::dynamics`):
-//! - `world/vehicle` — Transform3D per tick (position + attitude), with
-//!   static children `body`, `arms`, `rotors` (CCW and CW), `nose`;
+//! - `world/vehicle` — Transform3D per tick (position + attitude) and the
+//!   wind at the vehicle, an arrow per tick ([`WIND_ARROW_M_PER_M_S`]) in
+//!   the body frame, so the transform draws it in world directions; static
+//!   children `body`, `arms`, `rotors` (CCW and CW), `nose`;
 //! - `world/trajectory/{actual,reference}` — the last [`TRAIL_WINDOW_TICKS`]
 //!   of the path, a point every [`TRAJECTORY_EVERY_TICKS`], one line strip
 //!   every [`TRAIL_EVERY_TICKS`] (and at the end);
-//! - `world/wind` — the wind at the vehicle, an arrow per tick
-//!   ([`WIND_ARROW_M_PER_M_S`]);
 //! - `world/deck` — the ship deck's pose per tick (scenarios with a deck),
 //!   static child `plate`;
 //! - `series` — every scalar series, one component `quadrig:NAME` each
@@ -56,12 +59,13 @@ use rerun::blueprint::{
 };
 
 use rerun::external::arrow::array::{
-    Array as _, ArrayRef, FixedSizeListArray, Float32Array, ListArray,
+    Array as _, ArrayRef, FixedSizeBinaryArray, FixedSizeListArray, Float32Array, ListArray,
 };
-use rerun::external::arrow::buffer::{OffsetBuffer, ScalarBuffer};
+use rerun::external::arrow::buffer::{Buffer, OffsetBuffer, ScalarBuffer};
 use rerun::external::arrow::datatypes::{DataType, Field};
+use rerun::log::{Chunk, ChunkId, LogMsg, RowId};
 
-use crate::rrd_sink::{RrdFile, RrdFileSink, lower_own_priority};
+use crate::rrd_sink::{RrdAppender, RrdFile, RrdFileSink, lower_own_priority};
 use crate::sim::TickRecord;
 
 /// The viewer's default gRPC proxy address (`rerun` listens there).
@@ -150,31 +154,33 @@ fn connect_url(address: &str) -> Result<String, String> {
     Ok(url)
 }
 
-/// Writes one tick's scalar values, [`SERIES`] after one another, then
-/// (with `timing`) [`TIMING_SERIES`], into the front of `row` (f64 → the
-/// recording's f32); returns how many it wrote.
-fn scalar_values(record: &TickRecord, timing: bool, row: &mut [f32; ROW_MAX]) -> usize {
+/// Appends one tick's scalar values to their columns, one column per entry
+/// of [`series`] and in that order (f64 → the recording's f32). Each column
+/// takes a fixed number of values per tick, so every copy has a size known
+/// at compile time (no per-value loop, no call to `memcpy`).
+fn push_scalars(record: &TickRecord, timing: bool, columns: &mut [Vec<f32>]) {
     let truth = &record.plant.truth;
     let debug = &record.command.debug;
     let disturbance = &record.disturbance;
-    let mut length = 0;
-    let mut put = |values: &[f64]| {
-        for (slot, value) in row[length..length + values.len()].iter_mut().zip(values) {
-            *slot = *value as f32;
-        }
-        length += values.len();
-    };
+    let mut columns = columns.iter_mut();
     for axis in 0..3 {
-        put(&[truth.euler_rpy_rad[axis], debug.attitude_ref_rpy_rad[axis]]);
+        put(
+            &mut columns,
+            [truth.euler_rpy_rad[axis], debug.attitude_ref_rpy_rad[axis]],
+        );
     }
-    put(&debug.eso_z1_rad);
-    put(&debug.eso_z2_rad_s);
-    put(&debug.eso_z3_rad_s2);
-    put(&record.command.rotor_speed_cmd_rad_s);
-    put(&record.esc.rotor_speed_rad_s);
-    put(&disturbance.wind_world_m_s);
-    put(&disturbance.force_world_n);
-    put(&disturbance.torque_body_n_m);
+    put(&mut columns, debug.eso_z1_rad);
+    put(&mut columns, debug.eso_z2_rad_s);
+    put(&mut columns, debug.eso_z3_rad_s2);
+    let [cmd_1, cmd_2, cmd_3, cmd_4] = record.command.rotor_speed_cmd_rad_s;
+    let [esc_1, esc_2, esc_3, esc_4] = record.esc.rotor_speed_rad_s;
+    put(
+        &mut columns,
+        [cmd_1, cmd_2, cmd_3, cmd_4, esc_1, esc_2, esc_3, esc_4],
+    );
+    put(&mut columns, disturbance.wind_world_m_s);
+    put(&mut columns, disturbance.force_world_n);
+    put(&mut columns, disturbance.torque_body_n_m);
     if timing {
         // Process order of TIMING_SERIES; ns → µs (a division, then the
         // recording's f32: 118 ns reads back as 0.118).
@@ -184,15 +190,28 @@ fn scalar_values(record: &TickRecord, timing: bool, row: &mut [f32; ROW_MAX]) ->
             record.command.timing,
             record.esc.timing,
         ];
-        put(&timings.map(|t| t.lateness_ns as f64 / 1000.0));
-        put(&timings.map(|t| t.execution_ns as f64 / 1000.0));
+        let [late_1, late_2, late_3, late_4] = timings.map(|t| t.lateness_ns as f64 / 1000.0);
+        let [run_1, run_2, run_3, run_4] = timings.map(|t| t.execution_ns as f64 / 1000.0);
+        put(
+            &mut columns,
+            [late_1, late_2, late_3, late_4, run_1, run_2, run_3, run_4],
+        );
     }
-    length
+    debug_assert!(columns.next().is_none(), "a series column got no values");
+}
+
+/// Appends `values` to the next column.
+fn put<const N: usize>(columns: &mut std::slice::IterMut<'_, Vec<f32>>, values: [f64; N]) {
+    let column = columns.next();
+    debug_assert!(column.is_some(), "more values than series columns");
+    if let Some(column) = column {
+        column.extend_from_slice(&values.map(|value| value as f32));
+    }
 }
 
 /// The scalar series, all in one entity (`series` under the recorder's
 /// prefix): each a component `quadrig:NAME` holding one row per tick of
-/// several values, one line each, named here in the order [`scalar_values`]
+/// several values, one line each, named here in the order [`push_scalars`]
 /// fills (the names are the static component `quadrig:NAME_names`). One
 /// entity rather than one per plot: every entity's chunk repeats the row
 /// ids and both timelines, which were half the recording's bytes; each
@@ -277,63 +296,38 @@ pub fn series(
     )
 }
 
-/// Values per row after the scalars: position (3), attitude x y z w (4),
-/// reference position (3), wind (3).
-const POSE_WIDTH: usize = 13;
+/// Where the wind arrow starts, body frame, m: above the vehicle, clear of
+/// the rotor discs.
+const WIND_ARROW_ORIGIN_BODY_M: [f32; 3] = [0.0, 0.0, 0.3];
 
-/// The widest row: every series with timing, then the pose part.
-const ROW_MAX: usize = 64;
-
-const _: () = {
-    let mut scalars = 0;
-    let mut index = 0;
-    while index < SERIES.len() {
-        scalars += SERIES[index].1.len();
-        index += 1;
-    }
-    let mut index = 0;
-    while index < TIMING_SERIES.len() {
-        scalars += TIMING_SERIES[index].1.len();
-        index += 1;
-    }
-    assert!(scalars + POSE_WIDTH <= ROW_MAX);
-};
-
-/// A batch of ticks as the control loop's side builds it: one row of `f32`
-/// per tick, copied in one go into a buffer reserved for the whole batch.
-/// The loop's thread does no more than that per tick; the recorder's
-/// thread splits the rows into Arrow's columns ([`TickColumns::split`]).
+/// A batch of ticks as the columns Rerun is sent, built on the control
+/// loop's side in buffers reserved for the whole batch: per tick, a few
+/// fixed-size appends and nothing else. The buffers become the Arrow arrays
+/// on the recorder's thread without a copy.
 pub struct TickColumns {
     pub ticks: Vec<i64>,
     pub sim_time_ns: Vec<i64>,
-    /// Row after row: the scalar values ([`scalar_values`]), then position
-    /// x y z (m, world), attitude x y z w, reference position x y z (m),
-    /// wind x y z (m/s, world).
-    rows: Vec<f32>,
-    /// The deck's rows: only ticks with a valid deck observation.
-    pub deck: DeckColumns,
-    timing: bool,
-    scalar_width: usize,
-    capacity_ticks: usize,
-}
-
-/// A batch split into the columns Rerun is sent (the buffers become the
-/// Arrow arrays without a copy).
-pub struct SplitColumns {
-    /// `series[i]` holds the values of the `i`-th of [`series`], row after row.
+    /// `series[i]` holds the values of the `i`-th of [`series`], row after
+    /// row.
     pub series: Vec<Vec<f32>>,
-    /// Vehicle position, x y z per tick.
+    /// Vehicle position, x y z per tick, m (world).
     pub positions: Vec<f32>,
     /// Attitude, x y z w per tick (Rerun's quaternion order).
     pub rotations_xyzw: Vec<f32>,
+    /// Reference position per tick, m (world): the trail's input.
     pub reference_positions: Vec<[f32; 3]>,
-    /// Wind arrow, x y z per tick, m ([`WIND_ARROW_M_PER_M_S`]), drawn from
-    /// `wind_origins`.
-    pub wind_arrows: Vec<f32>,
-    pub wind_origins: Vec<f32>,
+    /// Wind arrow, x y z per tick, m ([`WIND_ARROW_M_PER_M_S`]), body frame
+    /// ([`world_to_body`]): it is a component of the vehicle's entity, whose
+    /// transform turns it back into the world's directions. One entity
+    /// fewer per tick: each repeats the row ids and both timelines.
+    pub wind_arrows_body: Vec<f32>,
+    /// The deck's rows: only ticks with a valid deck observation.
+    pub deck: DeckColumns,
+    timing: bool,
+    capacity_ticks: usize,
 }
 
-/// Deck pose per tick it was observed (flat, as [`SplitColumns`]).
+/// Deck pose per tick it was observed (flat, as [`TickColumns`]).
 #[derive(Default)]
 pub struct DeckColumns {
     pub ticks: Vec<i64>,
@@ -342,7 +336,26 @@ pub struct DeckColumns {
     pub rotations_xyzw: Vec<f32>,
 }
 
-fn to_f32(vector: [f64; 3]) -> [f32; 3] {
+/// `vector_world` in the body frame of attitude `attitude_wxyz` (the
+/// rotation body → world the vehicle's Transform3D is logged with):
+/// R(q)ᵀ v, i.e. v rotated by the conjugate quaternion.
+fn world_to_body(attitude_wxyz: [f64; 4], vector_world: [f64; 3]) -> [f64; 3] {
+    let [w, x, y, z] = attitude_wxyz;
+    // Conjugate: (w, −u). v' = v + 2w (u' × v) + 2 u' × (u' × v).
+    let u = [-x, -y, -z];
+    let cross = |a: [f64; 3], b: [f64; 3]| {
+        [
+            a[1] * b[2] - a[2] * b[1],
+            a[2] * b[0] - a[0] * b[2],
+            a[0] * b[1] - a[1] * b[0],
+        ]
+    };
+    let t = cross(u, vector_world).map(|value| 2.0 * value);
+    let u_t = cross(u, t);
+    [0, 1, 2].map(|axis| vector_world[axis] + w * t[axis] + u_t[axis])
+}
+
+fn to_f32<const N: usize>(vector: [f64; N]) -> [f32; N] {
     vector.map(|value| value as f32)
 }
 
@@ -364,14 +377,18 @@ impl TickColumns {
     /// past it without harm, by reallocating); `timing`: also the
     /// [`TIMING_SERIES`].
     pub fn new(timing: bool, capacity_ticks: usize) -> Self {
-        let scalar_width = series(timing).map(|(_, names)| names.len()).sum();
         Self {
             ticks: Vec::with_capacity(capacity_ticks),
             sim_time_ns: Vec::with_capacity(capacity_ticks),
-            rows: Vec::with_capacity(capacity_ticks * (scalar_width + POSE_WIDTH)),
+            series: series(timing)
+                .map(|(_, names)| Vec::with_capacity(capacity_ticks * names.len()))
+                .collect(),
+            positions: Vec::with_capacity(capacity_ticks * 3),
+            rotations_xyzw: Vec::with_capacity(capacity_ticks * 4),
+            reference_positions: Vec::with_capacity(capacity_ticks),
+            wind_arrows_body: Vec::with_capacity(capacity_ticks * 3),
             deck: DeckColumns::default(),
             timing,
-            scalar_width,
             capacity_ticks,
         }
     }
@@ -381,33 +398,17 @@ impl TickColumns {
         let sim_time_ns = record.plant.stamp.sim_time_ns as i64;
         self.ticks.push(tick);
         self.sim_time_ns.push(sim_time_ns);
-        let mut row = [0.0_f32; ROW_MAX];
-        let scalars = scalar_values(record, self.timing, &mut row);
-        // `split` cuts rows by `scalar_width`: a mismatch would shift columns.
-        debug_assert_eq!(scalars, self.scalar_width);
+        push_scalars(record, self.timing, &mut self.series);
         let truth = &record.plant.truth;
+        let position = to_f32(truth.position_world_m);
+        self.positions.extend_from_slice(&position);
         let [w, x, y, z] = truth.attitude_wxyz;
-        let reference = &record.command.debug.position_ref_world_m;
-        let wind = &record.disturbance.wind_world_m_s;
-        let pose = [
-            truth.position_world_m[0],
-            truth.position_world_m[1],
-            truth.position_world_m[2],
-            x,
-            y,
-            z,
-            w,
-            reference[0],
-            reference[1],
-            reference[2],
-            wind[0],
-            wind[1],
-            wind[2],
-        ];
-        for (slot, value) in row[scalars..scalars + POSE_WIDTH].iter_mut().zip(pose) {
-            *slot = value as f32;
-        }
-        self.rows.extend_from_slice(&row[..scalars + POSE_WIDTH]);
+        self.rotations_xyzw.extend_from_slice(&to_f32([x, y, z, w]));
+        self.reference_positions
+            .push(to_f32(record.command.debug.position_ref_world_m));
+        let wind_body = world_to_body(truth.attitude_wxyz, record.disturbance.wind_world_m_s);
+        self.wind_arrows_body
+            .extend_from_slice(&to_f32(wind_body).map(|value| value * WIND_ARROW_M_PER_M_S));
         let deck = &record.disturbance.deck;
         if deck.is_valid() {
             if self.deck.ticks.capacity() == 0 {
@@ -440,46 +441,6 @@ impl TickColumns {
         let empty = Self::new(self.timing, self.capacity_ticks);
         std::mem::replace(self, empty)
     }
-
-    /// The rows as Rerun's columns (on the recorder's thread).
-    pub fn split(&self) -> SplitColumns {
-        let rows = self.len();
-        let widths: Vec<usize> = series(self.timing).map(|(_, names)| names.len()).collect();
-        let mut split = SplitColumns {
-            series: widths
-                .iter()
-                .map(|width| Vec::with_capacity(rows * width))
-                .collect(),
-            positions: Vec::with_capacity(rows * 3),
-            rotations_xyzw: Vec::with_capacity(rows * 4),
-            reference_positions: Vec::with_capacity(rows),
-            wind_arrows: Vec::with_capacity(rows * 3),
-            wind_origins: Vec::with_capacity(rows * 3),
-        };
-        for row in self.rows.chunks_exact(self.scalar_width + POSE_WIDTH) {
-            let (scalars, pose) = row.split_at(self.scalar_width);
-            let mut rest = scalars;
-            for (column, width) in split.series.iter_mut().zip(&widths) {
-                let (values, tail) = rest.split_at(*width);
-                column.extend_from_slice(values);
-                rest = tail;
-            }
-            let position = &pose[0..3];
-            split.positions.extend_from_slice(position);
-            split.rotations_xyzw.extend_from_slice(&pose[3..7]);
-            split.reference_positions.push([pose[7], pose[8], pose[9]]);
-            split.wind_arrows.extend(
-                pose[10..13]
-                    .iter()
-                    .map(|value| value * WIND_ARROW_M_PER_M_S),
-            );
-            // Above the vehicle, clear of the rotor discs.
-            split
-                .wind_origins
-                .extend_from_slice(&[position[0], position[1], position[2] + 0.3]);
-        }
-        split
-    }
 }
 
 impl DeckColumns {
@@ -511,6 +472,8 @@ pub struct RerunSession {
     stream: rerun::RecordingStream,
     /// The `save` sinks, closed (footer written, errors seen) at the end.
     files: Vec<RrdFile>,
+    /// Where the recorders send their chunks.
+    chunks: ChunkOutput,
 }
 
 impl RerunSession {
@@ -576,7 +539,25 @@ impl RerunSession {
             }
         }
         let stream = builder.set_sinks(boxed).map_err(rerun_error)?;
-        Ok(Self { stream, files })
+        // Files only (no viewer to stream to): the recorders write their
+        // chunks straight into the files.
+        let chunks = if sinks.iter().all(|sink| matches!(sink, RerunSink::Save(_))) {
+            let store_id = stream
+                .store_info()
+                .map(|info| info.store_id)
+                .ok_or_else(|| RecorderError::Rerun("the recording stream is disabled".into()))?;
+            ChunkOutput::Files {
+                store_id,
+                files: files.iter().map(RrdFile::appender).collect(),
+            }
+        } else {
+            ChunkOutput::Stream
+        };
+        Ok(Self {
+            stream,
+            files,
+            chunks,
+        })
     }
 
     /// Waits (bounded) until the sinks have everything, then closes the
@@ -718,12 +699,14 @@ pub enum Delivery {
 }
 
 impl Delivery {
-    /// Ticks per batch: large in lockstep (every chunk Rerun encodes costs
-    /// tens of µs whatever its length, so fewer, longer chunks are cheaper),
-    /// small in realtime (a live viewer is 0.1 s behind, a drop loses 0.1 s).
+    /// Ticks per batch: large in lockstep (every chunk costs tens of µs to
+    /// encode whatever its length, so fewer, longer chunks are cheaper; at
+    /// the rig's 80 000 ticks/s [`MAX_BATCH_AGE`] cuts a batch at about
+    /// 8000), small in realtime (a live viewer is 0.1 s behind, a drop
+    /// loses 0.1 s).
     fn batch_ticks(self) -> usize {
         match self {
-            Delivery::Backpressure => 5000,
+            Delivery::Backpressure => 10_000,
             Delivery::DropWhenFull => 100,
         }
     }
@@ -786,8 +769,16 @@ impl RerunRecorder {
     ) -> Result<Self, RecorderError> {
         let stream = session.stream.clone();
         log_static_scene(&stream, prefix, vehicle, timing)?;
+        if matches!(session.chunks, ChunkOutput::Files { .. }) {
+            // The store's info, the blueprint and the static scene go
+            // through the stream: in the files before the first chunk the
+            // recorder appends itself.
+            stream
+                .flush_with_timeout(FLUSH_TIMEOUT)
+                .map_err(rerun_error)?;
+        }
         let (sender, receiver) = sync_channel(delivery.queue_batches());
-        let worker = BatchSender::new(stream, prefix, timing);
+        let worker = BatchSender::new(stream, session.chunks.clone(), prefix, timing);
         let worker = std::thread::Builder::new()
             .name("rerun-recorder".into())
             .spawn(move || {
@@ -997,8 +988,10 @@ fn log_static_scene(
     }
     stream
         .log_static(
-            entity(prefix, "world/wind"),
-            &rerun::Arrows3D::update_fields().with_colors([[120, 180, 255]]),
+            vehicle_path.as_str(),
+            &rerun::Arrows3D::update_fields()
+                .with_origins([WIND_ARROW_ORIGIN_BODY_M])
+                .with_colors([[120, 180, 255]]),
         )
         .map_err(rerun_error)?;
     Ok(())
@@ -1007,14 +1000,14 @@ fn log_static_scene(
 /// The recorder's thread: sends each batch as columns.
 struct BatchSender {
     stream: rerun::RecordingStream,
-    series_path: String,
+    chunks: ChunkOutput,
+    series_path: rerun::EntityPath,
     /// Each series' component and its values per row.
     series: Vec<(rerun::ComponentDescriptor, usize)>,
-    vehicle_path: String,
-    wind_path: String,
-    deck_path: String,
-    actual_path: String,
-    reference_path: String,
+    vehicle_path: rerun::EntityPath,
+    deck_path: rerun::EntityPath,
+    actual_path: rerun::EntityPath,
+    reference_path: rerun::EntityPath,
     trail: Trail,
     offsets: SharedOffsets,
     ticks_sent: u64,
@@ -1101,6 +1094,77 @@ fn timelines(ticks: Vec<i64>, sim_time_ns: Vec<i64>) -> [rerun::TimeColumn; 2] {
         ),
     ]
 }
+
+/// Sends one entity's columns as a chunk: what `RecordingStream::
+/// send_columns` does, less its per-row work. That sorts the rows by time
+/// (ours come in tick order) and builds the row ids one by one through
+/// Rerun's generic serializer; here they are written in one pass.
+fn send_chunk(
+    stream: &rerun::RecordingStream,
+    output: &ChunkOutput,
+    entity: &rerun::EntityPath,
+    times: [rerun::TimeColumn; 2],
+    columns: impl IntoIterator<Item = rerun::SerializedComponentColumn>,
+) -> Result<(), RecorderError> {
+    let id = ChunkId::new();
+    let rows = times[0].num_rows();
+    let timelines = times
+        .into_iter()
+        .map(|column| (*column.timeline().name(), column))
+        .collect();
+    let components = columns
+        .into_iter()
+        .map(|column| (column.descriptor, column.list_array))
+        .collect();
+    let chunk = Chunk::new(
+        id,
+        entity.clone(),
+        Some(true),
+        row_ids(id, rows),
+        timelines,
+        components,
+    )
+    .map_err(rerun_error)?;
+    match output {
+        ChunkOutput::Stream => stream.send_chunk(chunk),
+        ChunkOutput::Files { store_id, files } => {
+            let message =
+                LogMsg::ArrowMsg(store_id.clone(), chunk.to_arrow_msg().map_err(rerun_error)?);
+            for file in files {
+                file.append(&message).map_err(RecorderError::Rerun)?;
+            }
+        }
+    }
+    Ok(())
+}
+
+/// Where a recorder's chunks go.
+#[derive(Clone)]
+enum ChunkOutput {
+    /// Through the recording stream, to every sink (a viewer is among them).
+    Stream,
+    /// Straight into the session's `.rrd` files, from the recorder's thread
+    /// ([`RrdAppender`]): every sink is a file.
+    Files {
+        store_id: rerun::StoreId,
+        files: Vec<RrdAppender>,
+    },
+}
+
+/// The row ids of a chunk of `rows` rows, as Rerun's own chunk builders
+/// assign them (the successors of the chunk's id, so they are unique and
+/// sorted), as their Arrow column: 16 big-endian bytes each.
+fn row_ids(id: ChunkId, rows: usize) -> FixedSizeBinaryArray {
+    let first = RowId::from_tuid(id.next());
+    let mut bytes = Vec::with_capacity(rows * ROW_ID_BYTES);
+    for row in 0..rows as u64 {
+        bytes.extend_from_slice(&first.incremented_by(row).as_bytes());
+    }
+    FixedSizeBinaryArray::new(ROW_ID_BYTES as i32, Buffer::from_vec(bytes), None)
+}
+
+/// Bytes of a row id (a TUID).
+const ROW_ID_BYTES: usize = 16;
 
 /// List offsets of a batch's columns: one buffer per (rows, width), shared
 /// by every column of that shape (Arrow buffers are reference-counted),
@@ -1190,6 +1254,57 @@ fn vector_column<C: rerun::Loggable>(
     list_column(Arc::new(array), offsets.get(rows, 1)?, descriptor)
 }
 
+/// A LineStrips3D strips column of one strip per row (what the archetype
+/// builder's `columns_of_unit_batches` sends), built from the points in one
+/// pass instead of point by point.
+fn strips_column(
+    strips: &[Vec<[f32; 3]>],
+    offsets: &mut SharedOffsets,
+) -> Result<rerun::SerializedComponentColumn, RecorderError> {
+    let not_points =
+        || RecorderError::Rerun("LineStrip3D is not a list of 3-vectors in this Rerun".to_string());
+    let DataType::List(strip_field) =
+        <rerun::components::LineStrip3D as rerun::Loggable>::arrow_datatype()
+    else {
+        return Err(not_points());
+    };
+    let DataType::FixedSizeList(point_field, 3) = strip_field.data_type() else {
+        return Err(not_points());
+    };
+    let points: usize = strips.iter().map(Vec::len).sum();
+    let mut flat: Vec<f32> = Vec::with_capacity(3 * points);
+    let mut point_offsets = Vec::with_capacity(strips.len() + 1);
+    point_offsets.push(0_i32);
+    for strip in strips {
+        flat.extend(strip.iter().flatten());
+        let end = i32::try_from(flat.len() / 3).map_err(|_| {
+            RecorderError::Rerun(format!(
+                "{points} trail points overflow Arrow's i32 offsets"
+            ))
+        })?;
+        point_offsets.push(end);
+    }
+    let points = FixedSizeListArray::try_new(
+        point_field.clone(),
+        3,
+        Arc::new(Float32Array::from(flat)),
+        None,
+    )
+    .map_err(rerun_error)?;
+    let strips_array = ListArray::try_new(
+        strip_field,
+        OffsetBuffer::new(ScalarBuffer::from(point_offsets)),
+        Arc::new(points),
+        None,
+    )
+    .map_err(rerun_error)?;
+    list_column(
+        Arc::new(strips_array),
+        offsets.get(strips.len(), 1)?,
+        rerun::LineStrips3D::descriptor_strips(),
+    )
+}
+
 /// Transform3D columns of a pose per row: translation (x y z) and rotation
 /// (x y z w), flat. Both in every row: a Transform3D row resets the fields
 /// it does not carry.
@@ -1213,18 +1328,23 @@ fn pose_columns(
 }
 
 impl BatchSender {
-    fn new(stream: rerun::RecordingStream, prefix: &str, timing: bool) -> Self {
+    fn new(
+        stream: rerun::RecordingStream,
+        chunks: ChunkOutput,
+        prefix: &str,
+        timing: bool,
+    ) -> Self {
         Self {
             stream,
-            series_path: entity(prefix, SERIES_ENTITY),
+            chunks,
+            series_path: entity(prefix, SERIES_ENTITY).into(),
             series: series(timing)
                 .map(|(name, names)| (series_descriptor(name), names.len()))
                 .collect(),
-            vehicle_path: entity(prefix, "world/vehicle"),
-            wind_path: entity(prefix, "world/wind"),
-            deck_path: entity(prefix, "world/deck"),
-            actual_path: entity(prefix, "world/trajectory/actual"),
-            reference_path: entity(prefix, "world/trajectory/reference"),
+            vehicle_path: entity(prefix, "world/vehicle").into(),
+            deck_path: entity(prefix, "world/deck").into(),
+            actual_path: entity(prefix, "world/trajectory/actual").into(),
+            reference_path: entity(prefix, "world/trajectory/reference").into(),
             trail: Trail::default(),
             offsets: SharedOffsets::default(),
             ticks_sent: 0,
@@ -1246,18 +1366,20 @@ impl BatchSender {
             return Ok(());
         }
         let rows = batch.len();
-        let SplitColumns {
+        let TickColumns {
+            ticks,
+            sim_time_ns,
             series,
             positions,
             rotations_xyzw,
             reference_positions,
-            wind_arrows,
-            wind_origins,
-        } = batch.split();
-        let strips: Vec<TrailStrip> = batch
-            .ticks
+            wind_arrows_body,
+            deck,
+            ..
+        } = batch;
+        let strips: Vec<TrailStrip> = ticks
             .iter()
-            .zip(&batch.sim_time_ns)
+            .zip(&sim_time_ns)
             .zip(positions.chunks_exact(3))
             .zip(&reference_positions)
             .filter_map(|(((tick, sim_time_ns), position), reference)| {
@@ -1269,12 +1391,6 @@ impl BatchSender {
                 )
             })
             .collect();
-        let TickColumns {
-            ticks,
-            sim_time_ns,
-            deck,
-            ..
-        } = batch;
         // Each entity's chunk shares the batch's timeline buffers.
         let times = timelines(ticks, sim_time_ns);
         let columns = self
@@ -1285,42 +1401,34 @@ impl BatchSender {
                 scalar_column(values, *width, descriptor.clone(), &mut self.offsets)
             })
             .collect::<Result<Vec<_>, _>>()?;
-        self.stream
-            .send_columns(self.series_path.as_str(), times.clone(), columns)
-            .map_err(rerun_error)?;
-        self.stream
-            .send_columns(
-                self.vehicle_path.as_str(),
-                times.clone(),
-                pose_columns(positions, rotations_xyzw, &mut self.offsets)?,
-            )
-            .map_err(rerun_error)?;
-        self.stream
-            .send_columns(
-                self.wind_path.as_str(),
-                times,
-                [
-                    vector_column::<rerun::components::Vector3D>(
-                        wind_arrows,
-                        rerun::Arrows3D::descriptor_vectors(),
-                        &mut self.offsets,
-                    )?,
-                    vector_column::<rerun::components::Position3D>(
-                        wind_origins,
-                        rerun::Arrows3D::descriptor_origins(),
-                        &mut self.offsets,
-                    )?,
-                ],
-            )
-            .map_err(rerun_error)?;
+        send_chunk(
+            &self.stream,
+            &self.chunks,
+            &self.series_path,
+            times.clone(),
+            columns,
+        )?;
+        let [translations, rotations] = pose_columns(positions, rotations_xyzw, &mut self.offsets)?;
+        let wind = vector_column::<rerun::components::Vector3D>(
+            wind_arrows_body,
+            rerun::Arrows3D::descriptor_vectors(),
+            &mut self.offsets,
+        )?;
+        send_chunk(
+            &self.stream,
+            &self.chunks,
+            &self.vehicle_path,
+            times,
+            [translations, rotations, wind],
+        )?;
         if !deck.ticks.is_empty() {
-            self.stream
-                .send_columns(
-                    self.deck_path.as_str(),
-                    timelines(deck.ticks, deck.sim_time_ns),
-                    pose_columns(deck.positions, deck.rotations_xyzw, &mut self.offsets)?,
-                )
-                .map_err(rerun_error)?;
+            send_chunk(
+                &self.stream,
+                &self.chunks,
+                &self.deck_path,
+                timelines(deck.ticks, deck.sim_time_ns),
+                pose_columns(deck.positions, deck.rotations_xyzw, &mut self.offsets)?,
+            )?;
         }
         if !strips.is_empty() {
             self.send_trail(strips)?;
@@ -1343,16 +1451,13 @@ impl BatchSender {
             (&self.actual_path, actual),
             (&self.reference_path, reference),
         ] {
-            self.stream
-                .send_columns(
-                    path.as_str(),
-                    times.clone(),
-                    rerun::LineStrips3D::update_fields()
-                        .with_strips(lines)
-                        .columns_of_unit_batches()
-                        .map_err(rerun_error)?,
-                )
-                .map_err(rerun_error)?;
+            send_chunk(
+                &self.stream,
+                &self.chunks,
+                path,
+                times.clone(),
+                [strips_column(&lines, &mut self.offsets)?],
+            )?;
         }
         Ok(())
     }
@@ -1429,34 +1534,31 @@ mod tests {
                 record.esc.timing.execution_ns = 1500;
                 columns.push(&record);
             }
-            let mut row = [0.0; ROW_MAX];
-            let width: usize = series(timing).map(|(_, names)| names.len()).sum();
-            assert_eq!(scalar_values(&record, timing, &mut row), width);
-            let split = columns.split();
-            assert_eq!(split.series.len(), series(timing).count());
-            for (column, (path, names)) in split.series.iter().zip(series(timing)) {
+            assert_eq!(columns.series.len(), series(timing).count());
+            for (column, (path, names)) in columns.series.iter().zip(series(timing)) {
                 assert_eq!(column.len(), 5 * names.len(), "{path}");
             }
             if timing {
                 // µs; lateness, then execution, in process order: the ESC
                 // bridge's execution is the last line.
-                let timing = split.series.last().unwrap();
+                let timing = columns.series.last().unwrap();
                 assert_eq!(&timing[..8], &[0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 1.5]);
             }
-            // Each tick's pose part lands in its own column, in tick order
-            // (the batch grew past its reserved 2 ticks).
-            assert_eq!(split.positions.len(), 5 * 3);
-            assert_eq!(&split.positions[12..], &[4.0, 2.0, 3.0]);
-            assert_eq!(split.rotations_xyzw.len(), 5 * 4);
-            assert_eq!(&split.rotations_xyzw[..4], &[0.0, 0.0, 0.0, 1.0]);
-            assert_eq!(split.reference_positions, vec![[4.0, 5.0, 6.0]; 5]);
-            assert_eq!(&split.wind_arrows[..3], &[1.0, 0.0, -2.0]);
-            assert_eq!(&split.wind_origins[12..], &[4.0, 2.0, 3.3]);
+            // Each tick's pose lands in its own columns, in tick order (the
+            // batch grew past its reserved 2 ticks).
+            assert_eq!(columns.positions.len(), 5 * 3);
+            assert_eq!(&columns.positions[12..], &[4.0, 2.0, 3.0]);
+            assert_eq!(columns.rotations_xyzw.len(), 5 * 4);
+            assert_eq!(&columns.rotations_xyzw[..4], &[0.0, 0.0, 0.0, 1.0]);
+            assert_eq!(columns.reference_positions, vec![[4.0, 5.0, 6.0]; 5]);
+            // Level attitude: the body frame is the world's.
+            assert_eq!(&columns.wind_arrows_body[12..], &[1.0, 0.0, -2.0]);
             assert!(columns.deck.ticks.is_empty(), "no deck, no deck rows");
             let batch = columns.take();
             assert_eq!(batch.len(), 5);
             assert!(columns.is_empty());
-            assert_eq!(columns.split().series.len(), series(timing).count());
+            assert_eq!(columns.series.len(), series(timing).count());
+            assert!(columns.series.iter().all(Vec::is_empty));
         }
     }
 
@@ -1513,6 +1615,64 @@ mod tests {
     }
 
     #[test]
+    fn the_strips_column_is_what_the_line_strip_builder_sends() {
+        let strips = vec![
+            vec![[1.0_f32, 2.0, 3.0], [4.0, 5.0, 6.0], [7.0, 8.0, 9.0]],
+            vec![],
+            vec![[0.5, 0.25, 0.125]],
+        ];
+        let built = rerun::LineStrips3D::update_fields()
+            .with_strips(strips.clone())
+            .columns_of_unit_batches()
+            .unwrap()
+            .collect::<Vec<_>>();
+        let direct = strips_column(&strips, &mut SharedOffsets::default()).unwrap();
+        assert_eq!(built.len(), 1);
+        assert_eq!(built[0].descriptor, direct.descriptor);
+        assert_eq!(built[0].list_array, direct.list_array);
+    }
+
+    #[test]
+    fn row_ids_are_the_chunk_ids_successors_as_rerun_writes_them() {
+        let id = ChunkId::new();
+        let direct = row_ids(id, 1000);
+        let successors: Vec<RowId> =
+            std::iter::successors(Some(RowId::from_tuid(id.next())), |row_id| {
+                Some(row_id.next())
+            })
+            .take(1000)
+            .collect();
+        assert_eq!(direct, RowId::arrow_from_slice(&successors));
+        assert_eq!(RowId::slice_from_arrow(&direct), successors.as_slice());
+        assert_eq!(row_ids(id, 0).len(), 0);
+        // A chunk built from them is sorted and valid.
+        let times = timelines(vec![0, 1, 2], vec![0, 1_000_000, 2_000_000]);
+        let column = scalar_column(
+            vec![0.0; 6],
+            2,
+            series_descriptor("attitude_roll"),
+            &mut SharedOffsets::default(),
+        )
+        .unwrap();
+        let chunk = Chunk::new(
+            id,
+            "series".into(),
+            None,
+            row_ids(id, 3),
+            times
+                .into_iter()
+                .map(|column| (*column.timeline().name(), column))
+                .collect(),
+            [(column.descriptor, column.list_array)]
+                .into_iter()
+                .collect(),
+        )
+        .unwrap();
+        assert!(chunk.is_row_ids_sorted(), "computed from the ids (None)");
+        assert_eq!(chunk.num_rows(), 3);
+    }
+
+    #[test]
     fn the_trail_is_bounded_and_cut_once_a_second_and_at_the_end() {
         let mut trail = Trail::default();
         assert!(trail.last().is_none(), "nothing seen, nothing to send");
@@ -1542,6 +1702,29 @@ mod tests {
             trail.push(tick, tick, [0.0; 3], [0.0; 3]);
         }
         assert!(trail.last().is_none());
+    }
+
+    #[test]
+    fn the_wind_in_the_body_frame_is_turned_back_by_the_vehicles_rotation() {
+        // Yawed +90°: body x points along world y, so world +x is body −y.
+        let half = std::f64::consts::FRAC_PI_4;
+        let yawed = [half.cos(), 0.0, 0.0, half.sin()];
+        let body = world_to_body(yawed, [1.0, 0.0, 0.0]);
+        for (got, want) in body.iter().zip([0.0, -1.0, 0.0]) {
+            assert!((got - want).abs() < 1e-12, "{body:?}");
+        }
+        // Any attitude: R(q) (Rᵀ(q) v) = v, and the length is kept.
+        let norm = (0.9_f64 * 0.9 + 0.1 * 0.1 + 0.3 * 0.3 + 0.2 * 0.2).sqrt();
+        let attitude = [0.9, 0.1, -0.3, 0.2].map(|value| value / norm);
+        let wind = [3.0, -4.0, 1.5];
+        let body = world_to_body(attitude, wind);
+        let [w, x, y, z] = attitude;
+        let back = world_to_body([w, -x, -y, -z], body);
+        for (got, want) in back.iter().zip(wind) {
+            assert!((got - want).abs() < 1e-12, "{back:?}");
+        }
+        let length = |v: [f64; 3]| v.iter().map(|value| value * value).sum::<f64>().sqrt();
+        assert!((length(body) - length(wind)).abs() < 1e-12);
     }
 
     #[test]

@@ -15,6 +15,11 @@
 //!   the producer back when it falls behind (lockstep loses nothing);
 //! - and it reports a failed write at the next flush instead of only logging
 //!   it, so a full disk ends the run with an error naming the file.
+//!
+//! The stream's messages reach the file through the sink's writer thread.
+//! A recorder that records only to files appends its chunks itself, from
+//! its own thread ([`RrdAppender`]), into the same encoder: no hop through
+//! Rerun's batcher, its stream thread and the writer thread per chunk.
 
 use std::path::{Path, PathBuf};
 use std::sync::mpsc::{Receiver, SyncSender};
@@ -28,10 +33,11 @@ use rerun::sink::{LogSink, SinkFlushError};
 
 use crate::direct_file::DirectFile;
 
-/// Messages (chunks) queued in front of the writer: about four lockstep
-/// batches (5–6 chunks of up to 5000 rows each, ~2 MB a batch), enough to
-/// smooth the recorder's bursts, few enough to bound memory; a full queue
-/// blocks the recorder thread, never the control loop.
+/// Messages (chunks) queued in front of the writer: about five lockstep
+/// batches when a viewer is also streamed to (4–5 chunks of up to 10 000
+/// rows each, ~3 MB a batch), enough to smooth the recorder's bursts, few
+/// enough to bound memory; a full queue blocks the recorder thread, never
+/// the control loop.
 const QUEUE_MESSAGES: usize = 24;
 
 /// nice(2) value of every recording thread: the lowest priority.
@@ -53,10 +59,27 @@ pub struct RrdFile {
     shared: Arc<Shared>,
 }
 
+/// Appends messages to an [`RrdFileSink`]'s file from the caller's thread,
+/// past the recording stream: a recorder that records only to files sends
+/// its chunks this way, with no hop through Rerun's batcher, its stream
+/// thread and the writer thread (each a wake-up and a context switch per
+/// chunk on a machine the rig keeps busy). Shares the file's encoder (and
+/// footer) with the sink, so the stream's own messages (store info,
+/// blueprint, static scene) and these land in one `.rrd`, in the order
+/// they were appended.
+#[derive(Clone)]
+pub struct RrdAppender {
+    shared: Arc<Shared>,
+}
+
+/// The file's encoder, taken by the writer thread to finish the file.
+type SharedEncoder = Mutex<Option<Encoder<Box<dyn std::io::Write + Send>>>>;
+
 struct Shared {
     path: PathBuf,
     commands: Mutex<Option<SyncSender<Command>>>,
     writer: Mutex<Option<std::thread::JoinHandle<()>>>,
+    encoder: SharedEncoder,
     /// The first write error.
     failure: Mutex<Option<String>>,
 }
@@ -78,7 +101,7 @@ impl RrdFileSink {
         let mut encoder = Encoder::new_eager(
             CrateVersion::LOCAL,
             EncodingOptions::PROTOBUF_UNCOMPRESSED,
-            writer,
+            Box::new(writer) as Box<dyn std::io::Write + Send>,
         )
         .map_err(|error| format!("cannot write {}: {error}", path.display()))?;
         // The header may sit in the writer's block: write it now, so an
@@ -91,13 +114,14 @@ impl RrdFileSink {
             path: path.to_path_buf(),
             commands: Mutex::new(Some(commands)),
             writer: Mutex::new(None),
+            encoder: Mutex::new(Some(encoder)),
             failure: Mutex::new(None),
         });
         let writer = {
             let shared = Arc::clone(&shared);
             std::thread::Builder::new()
                 .name("rrd-writer".to_string())
-                .spawn(move || write_loop(encoder, &queue, &shared))
+                .spawn(move || write_loop(&queue, &shared))
                 .map_err(|error| format!("cannot start the .rrd writer thread: {error}"))?
         };
         if let Ok(mut slot) = shared.writer.lock() {
@@ -113,6 +137,41 @@ impl RrdFileSink {
 }
 
 impl Shared {
+    /// Appends `message` unless an earlier write failed; a failure is kept
+    /// (the first one) and returned.
+    fn append(&self, message: &LogMsg) -> Result<(), String> {
+        if let Some(failure) = self.failure() {
+            return Err(failure);
+        }
+        let mut encoder = self.encoder.lock().map_err(|_| self.stopped())?;
+        let Some(encoder) = encoder.as_mut() else {
+            return Err(format!(
+                "cannot write {}: already closed",
+                self.path.display()
+            ));
+        };
+        encoder.append(message).map(|_| ()).map_err(|error| {
+            let message = format!("cannot write {}: {error}", self.path.display());
+            self.fail(message.clone());
+            message
+        })
+    }
+
+    fn flush(&self) -> Result<(), String> {
+        if let Some(failure) = self.failure() {
+            return Err(failure);
+        }
+        let mut encoder = self.encoder.lock().map_err(|_| self.stopped())?;
+        let Some(encoder) = encoder.as_mut() else {
+            return Ok(());
+        };
+        encoder.flush_blocking().map_err(|error| {
+            let message = format!("cannot write {}: {error}", self.path.display());
+            self.fail(message.clone());
+            message
+        })
+    }
+
     fn sender(&self) -> Option<SyncSender<Command>> {
         self.commands.lock().ok()?.clone()
     }
@@ -155,6 +214,21 @@ impl RrdFile {
     pub fn close(self) -> Result<(), String> {
         self.shared.close()
     }
+
+    /// A handle that appends to this file directly ([`RrdAppender`]).
+    pub fn appender(&self) -> RrdAppender {
+        RrdAppender {
+            shared: Arc::clone(&self.shared),
+        }
+    }
+}
+
+impl RrdAppender {
+    /// Encodes and writes `message` on the calling thread. The first failed
+    /// write is returned here and by every later call, flush and close.
+    pub fn append(&self, message: &LogMsg) -> Result<(), String> {
+        self.shared.append(message)
+    }
 }
 
 /// Largest allocation glibc serves from its heaps instead of a fresh
@@ -169,7 +243,7 @@ const HEAP_SERVED_BYTES: libc::c_int = 32 << 20;
 const HEAP_KEPT_BYTES: libc::c_int = 256 << 20;
 
 /// Keeps the recording's large buffers (a batch's columns, the encoded
-/// chunks: 0.1–2 MB each, new every 5000 ticks) in the heap.
+/// chunks: 0.1–3 MB each, new every batch) in the heap.
 ///
 /// By default glibc hands free memory at the top of a thread's heap back to
 /// the kernel once more than its trim threshold is free, so the next
@@ -202,45 +276,33 @@ pub fn lower_own_priority() {
     }
 }
 
-fn write_loop<W: std::io::Write>(
-    mut encoder: Encoder<W>,
-    queue: &Receiver<Command>,
-    shared: &Shared,
-) {
+fn write_loop(queue: &Receiver<Command>, shared: &Shared) {
     lower_own_priority();
-    let target = shared.path.display().to_string();
-    let mut failed = false;
     while let Ok(command) = queue.recv() {
         match command {
+            // A failure is kept in `shared`: later writes are skipped, and
+            // flushes and the close report it.
             Command::Write(message) => {
-                if failed {
-                    continue;
-                }
-                if let Err(error) = encoder.append(&message) {
-                    failed = true;
-                    shared.fail(format!("cannot write {target}: {error}"));
-                }
+                let _ = shared.append(&message);
             }
             Command::Flush(done) => {
-                let result = if failed {
-                    Ok(())
-                } else {
-                    encoder
-                        .flush_blocking()
-                        .map_err(|error| format!("cannot write {target}: {error}"))
-                };
-                if let Err(message) = &result {
-                    failed = true;
-                    shared.fail(message.clone());
-                }
                 // The flusher may have timed out and gone: nothing to tell.
-                let _ = done.send(result);
+                let _ = done.send(shared.flush());
             }
         }
     }
-    if failed {
+    if shared.failure().is_some() {
         return;
     }
+    let encoder = shared
+        .encoder
+        .lock()
+        .ok()
+        .and_then(|mut encoder| encoder.take());
+    let Some(mut encoder) = encoder else {
+        shared.fail(shared.stopped());
+        return;
+    };
     let finished = encoder
         .finish()
         .map_err(|error| error.to_string())
@@ -252,7 +314,7 @@ fn write_loop<W: std::io::Write>(
                 .map_err(|error| error.to_string())
         });
     if let Err(error) = finished {
-        shared.fail(format!("cannot finish {target}: {error}"));
+        shared.fail(format!("cannot finish {}: {error}", shared.path.display()));
     }
 }
 
@@ -364,6 +426,34 @@ mod tests {
         drop(stream);
         let error = file.close().unwrap_err();
         assert!(error.contains("cannot write full-disk.rrd"), "{error}");
+    }
+
+    #[test]
+    fn a_direct_append_that_fails_is_reported_to_it_and_at_close() {
+        let path = Path::new("full-disk-direct.rrd");
+        let (sink, file) = RrdFileSink::start(FillsUp { budget: 2000 }, path).unwrap();
+        let stream = stream_to(sink);
+        let appender = file.appender();
+        let store_id = stream.store_info().unwrap().store_id;
+        let chunk = rerun::log::Chunk::builder("point")
+            .with_archetype(
+                rerun::log::RowId::new(),
+                rerun::TimePoint::default(),
+                &rerun::Points3D::new([[1.0, 2.0, 3.0]]),
+            )
+            .build()
+            .unwrap();
+        let message = LogMsg::ArrowMsg(store_id, chunk.to_arrow_msg().unwrap());
+        let error = (0..1000)
+            .find_map(|_| appender.append(&message).err())
+            .expect("a full disk fails a direct append");
+        assert!(
+            error.contains("cannot write full-disk-direct.rrd"),
+            "{error}"
+        );
+        assert_eq!(appender.append(&message), Err(error.clone()), "kept");
+        drop(stream);
+        assert_eq!(file.close(), Err(error));
     }
 
     #[test]

@@ -105,7 +105,7 @@ fn assert_complete(rows: &Rows, prefix: &str, ticks: u64, timing: bool) {
     for (entity, component) in [
         ("world/vehicle", "Transform3D:translation"),
         ("world/vehicle", "Transform3D:quaternion"),
-        ("world/wind", "Arrows3D:vectors"),
+        ("world/vehicle", "Arrows3D:vectors"),
     ] {
         assert_eq!(
             rows_of(rows, &path(entity), component),
