@@ -85,7 +85,8 @@ pub const TRAIL_EVERY_TICKS: i64 = 1000;
 /// Wind arrow length per unit wind speed, m per m/s: 10 m/s draws 1 m.
 pub const WIND_ARROW_M_PER_M_S: f32 = 0.1;
 
-/// How long [`RerunSession::finish`] waits for the sinks.
+/// How long [`RerunSession::finish`] (and a recorder writing to files
+/// itself, before its first chunk) waits for the sinks.
 const FLUSH_TIMEOUT: Duration = Duration::from_secs(10);
 
 /// Where `--rerun` sends the recording.
@@ -539,13 +540,20 @@ impl RerunSession {
             }
         }
         let stream = builder.set_sinks(boxed).map_err(rerun_error)?;
+        if !stream.is_enabled() {
+            // Rerun's SDK honours `RERUN=off`: it would record nothing.
+            return Err(RecorderError::Rerun(
+                "the Rerun SDK is disabled (environment variable RERUN); unset it, or drop --rerun"
+                    .into(),
+            ));
+        }
         // Files only (no viewer to stream to): the recorders write their
         // chunks straight into the files.
         let chunks = if sinks.iter().all(|sink| matches!(sink, RerunSink::Save(_))) {
             let store_id = stream
                 .store_info()
                 .map(|info| info.store_id)
-                .ok_or_else(|| RecorderError::Rerun("the recording stream is disabled".into()))?;
+                .ok_or_else(|| RecorderError::Rerun("the recording stream has no store".into()))?;
             ChunkOutput::Files {
                 store_id,
                 files: files.iter().map(RrdFile::appender).collect(),
@@ -1155,7 +1163,9 @@ enum ChunkOutput {
 /// assign them (the successors of the chunk's id, so they are unique and
 /// sorted), as their Arrow column: 16 big-endian bytes each.
 fn row_ids(id: ChunkId, rows: usize) -> FixedSizeBinaryArray {
-    let first = RowId::from_tuid(id.next());
+    // `(*id)`: the TUID's successor (in debug builds `ChunkId` has a
+    // `next` of its own, returning a `ChunkId`).
+    let first = RowId::from_tuid((*id).next());
     let mut bytes = Vec::with_capacity(rows * ROW_ID_BYTES);
     for row in 0..rows as u64 {
         bytes.extend_from_slice(&first.incremented_by(row).as_bytes());
@@ -1637,7 +1647,7 @@ mod tests {
         let id = ChunkId::new();
         let direct = row_ids(id, 1000);
         let successors: Vec<RowId> =
-            std::iter::successors(Some(RowId::from_tuid(id.next())), |row_id| {
+            std::iter::successors(Some(RowId::from_tuid((*id).next())), |row_id| {
                 Some(row_id.next())
             })
             .take(1000)

@@ -143,18 +143,23 @@ impl Shared {
         if let Some(failure) = self.failure() {
             return Err(failure);
         }
-        let mut encoder = self.encoder.lock().map_err(|_| self.stopped())?;
-        let Some(encoder) = encoder.as_mut() else {
-            return Err(format!(
-                "cannot write {}: already closed",
-                self.path.display()
-            ));
-        };
-        encoder.append(message).map(|_| ()).map_err(|error| {
-            let message = format!("cannot write {}: {error}", self.path.display());
+        let failed = |message: String| {
             self.fail(message.clone());
             message
-        })
+        };
+        let mut encoder = self.encoder.lock().map_err(|_| failed(self.stopped()))?;
+        let Some(encoder) = encoder.as_mut() else {
+            // Appended after the close took the encoder: lost, so the close
+            // must not report success.
+            return Err(failed(format!(
+                "cannot write {}: already closed",
+                self.path.display()
+            )));
+        };
+        encoder
+            .append(message)
+            .map(|_| ())
+            .map_err(|error| failed(format!("cannot write {}: {error}", self.path.display())))
     }
 
     fn flush(&self) -> Result<(), String> {
@@ -210,7 +215,8 @@ impl Shared {
 
 impl RrdFile {
     /// Waits for everything queued to be written, writes the footer and
-    /// closes the file. Call after the recording stream's last flush.
+    /// closes the file. Call after the recording stream's last flush and
+    /// once every [`RrdAppender`] user (recorder) has finished.
     pub fn close(self) -> Result<(), String> {
         self.shared.close()
     }
