@@ -143,15 +143,14 @@ impl Shared {
         if let Some(failure) = self.failure() {
             return Err(failure);
         }
-        let failed = |message: String| {
-            self.fail(message.clone());
-            message
-        };
-        let mut encoder = self.encoder.lock().map_err(|_| failed(self.stopped()))?;
+        let mut encoder = self
+            .encoder
+            .lock()
+            .map_err(|_| self.failed(self.stopped()))?;
         let Some(encoder) = encoder.as_mut() else {
             // Appended after the close took the encoder: lost, so the close
             // must not report success.
-            return Err(failed(format!(
+            return Err(self.failed(format!(
                 "cannot write {}: already closed",
                 self.path.display()
             )));
@@ -159,22 +158,30 @@ impl Shared {
         encoder
             .append(message)
             .map(|_| ())
-            .map_err(|error| failed(format!("cannot write {}: {error}", self.path.display())))
+            .map_err(|error| self.failed(format!("cannot write {}: {error}", self.path.display())))
     }
 
     fn flush(&self) -> Result<(), String> {
         if let Some(failure) = self.failure() {
             return Err(failure);
         }
-        let mut encoder = self.encoder.lock().map_err(|_| self.stopped())?;
+        let mut encoder = self
+            .encoder
+            .lock()
+            .map_err(|_| self.failed(self.stopped()))?;
         let Some(encoder) = encoder.as_mut() else {
             return Ok(());
         };
-        encoder.flush_blocking().map_err(|error| {
-            let message = format!("cannot write {}: {error}", self.path.display());
-            self.fail(message.clone());
-            message
-        })
+        encoder
+            .flush_blocking()
+            .map_err(|error| self.failed(format!("cannot write {}: {error}", self.path.display())))
+    }
+
+    /// Keeps `message` as the file's failure (unless one came first) and
+    /// hands it back.
+    fn failed(&self, message: String) -> String {
+        self.fail(message.clone());
+        message
     }
 
     fn sender(&self) -> Option<SyncSender<Command>> {
