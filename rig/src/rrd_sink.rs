@@ -72,8 +72,11 @@ pub struct RrdAppender {
     shared: Arc<Shared>,
 }
 
+/// An `.rrd` encoder over the sink's writer.
+type FileEncoder = Encoder<Box<dyn std::io::Write + Send>>;
+
 /// The file's encoder, taken by the writer thread to finish the file.
-type SharedEncoder = Mutex<Option<Encoder<Box<dyn std::io::Write + Send>>>>;
+type SharedEncoder = Mutex<Option<FileEncoder>>;
 
 struct Shared {
     path: PathBuf,
@@ -140,28 +143,29 @@ impl Shared {
     /// Appends `message` unless an earlier write failed; a failure is kept
     /// (the first one) and returned.
     fn append(&self, message: &LogMsg) -> Result<(), String> {
-        if let Some(failure) = self.failure() {
-            return Err(failure);
-        }
-        let mut encoder = self
-            .encoder
-            .lock()
-            .map_err(|_| self.failed(self.stopped()))?;
-        let Some(encoder) = encoder.as_mut() else {
+        match self.with_encoder(|encoder| encoder.append(message))? {
+            Some(_) => Ok(()),
             // Appended after the close took the encoder: lost, so the close
             // must not report success.
-            return Err(self.failed(format!(
+            None => Err(self.failed(format!(
                 "cannot write {}: already closed",
                 self.path.display()
-            )));
-        };
-        encoder
-            .append(message)
-            .map(|_| ())
-            .map_err(|error| self.failed(format!("cannot write {}: {error}", self.path.display())))
+            ))),
+        }
     }
 
     fn flush(&self) -> Result<(), String> {
+        self.with_encoder(|encoder| encoder.flush_blocking())
+            .map(|_| ())
+    }
+
+    /// Runs `write` on the file's encoder unless a write failed before (that
+    /// failure is returned); a new failure is kept. `None`: the close has
+    /// taken the encoder.
+    fn with_encoder<T, E: std::fmt::Display>(
+        &self,
+        write: impl FnOnce(&mut FileEncoder) -> Result<T, E>,
+    ) -> Result<Option<T>, String> {
         if let Some(failure) = self.failure() {
             return Err(failure);
         }
@@ -170,10 +174,10 @@ impl Shared {
             .lock()
             .map_err(|_| self.failed(self.stopped()))?;
         let Some(encoder) = encoder.as_mut() else {
-            return Ok(());
+            return Ok(None);
         };
-        encoder
-            .flush_blocking()
+        write(encoder)
+            .map(Some)
             .map_err(|error| self.failed(format!("cannot write {}: {error}", self.path.display())))
     }
 
