@@ -1,37 +1,116 @@
 #!/usr/bin/env bash
 # Every test of the project (the README's test command):
 #  1. installs what the tests need (idempotent; scripts/install-test-deps.sh),
-#  2. checks vendor/iceoryx2 is its crates.io release plus our patch,
-#  3. the workspace suite: `cargo test --workspace --release`,
-#  4. the vcan tier: tests/tests/vcan.rs (built with `--features vcan`),
-#     run one at a time on a vcan0 interface — the host's if it has one,
-#     otherwise inside a small VM with a kernel that has vcan
-#     (scripts/with-vcan.sh). A missing vcan is a failure, never a skip.
+#  2. builds everything once: every test binary of the workspace and the rig
+#     binaries the tests start, with one feature set (a plain
+#     `cargo build --release --workspace` afterwards compiles nothing; this
+#     script checks that it does not),
+#  3. runs the tiers, each whatever the others did:
+#     - vendor:    vendor/iceoryx2 is its crates.io release plus our patch;
+#     - workspace: `cargo test --workspace --release --no-fail-fast`;
+#     - vcan:      tests/tests/vcan.rs (built with `--features vcan`), one
+#                  test at a time on a vcan0 interface — the host's if it has
+#                  one, otherwise inside a small VM with a kernel that has
+#                  vcan (scripts/with-vcan.sh). A missing vcan is a failure,
+#                  never a skip.
+#  4. prints one summary line per tier and exits non-zero if any failed.
 #
 # Environment: QUADRIG_VENV (default /var/tmp/quadrig-venv) for the Python
-# tools (pydronecan cross-check, virtme-ng); CARGO_TARGET_DIR as usual;
-# QUADRIG_SKIP_INSTALL=1 to skip step 1 on a machine you set up yourself.
-set -euo pipefail
+# tools (pydronecan cross-check, virtme-ng, rerun); CARGO_TARGET_DIR as
+# usual; QUADRIG_SKIP_INSTALL=1 to skip step 1 on a machine you set up
+# yourself; QUADRIG_TIER_LOG_DIR to keep each tier's output (default: a
+# temporary folder, removed at exit).
+set -uo pipefail
 cd "$(dirname "$0")/.."
 
 export QUADRIG_VENV="${QUADRIG_VENV:-/var/tmp/quadrig-venv}"
 export QUADRIG_PYTHON="${QUADRIG_PYTHON:-$QUADRIG_VENV/bin/python}"
 
-if [ "${QUADRIG_SKIP_INSTALL:-0}" != 1 ]; then
-    echo "== test dependencies"
-    bash scripts/install-test-deps.sh
+started=$SECONDS
+if [ -n "${QUADRIG_TIER_LOG_DIR:-}" ]; then
+    logs=$QUADRIG_TIER_LOG_DIR
+    mkdir -p "$logs"
+else
+    logs=$(mktemp -d)
+    trap 'rm -rf "$logs"' EXIT
 fi
 
-echo "== vendored crates (scripts/check-vendor.sh)"
-bash scripts/check-vendor.sh
+if [ "${QUADRIG_SKIP_INSTALL:-0}" != 1 ]; then
+    echo "== test dependencies"
+    bash scripts/install-test-deps.sh || {
+        echo "error: installing the test dependencies failed" >&2
+        exit 1
+    }
+fi
 
-echo "== workspace tests: cargo test --workspace --release"
-cargo test --workspace --release
+summary=()
+failed_tiers=0
 
-echo "== vcan tests (tests/tests/vcan.rs)"
-# Build on the host (the rig binaries the tests start, and the test binary);
-# run the test binary wherever vcan0 exists.
-cargo build --release --workspace --bins
+# Test counts of a tier's output: the sum of libtest's "N passed; M failed"
+# lines over every test binary it ran.
+count_tests() {
+    local log=$1
+    local passed failed
+    passed=$(grep -Eo 'test result: [a-zA-Z]+\. [0-9]+ passed' "$log" | awk '{s += $4} END {print s + 0}')
+    failed=$(grep -Eo '[0-9]+ failed;' "$log" | awk '{s += $1} END {print s + 0}')
+    echo "$passed $failed"
+}
+
+# run_tier NAME COMMAND...: runs COMMAND with its output shown and kept in
+# $logs/NAME.log, and records the tier's summary line.
+run_tier() {
+    local name=$1
+    shift
+    local log="$logs/$name.log"
+    local tier_started=$SECONDS
+    echo "== tier $name: $*"
+    "$@" 2>&1 | tee "$log"
+    local status=${PIPESTATUS[0]}
+    local passed failed
+    read -r passed failed < <(count_tests "$log")
+    local verdict=ok
+    if [ "$status" -ne 0 ]; then
+        verdict="FAILED (exit $status)"
+        failed_tiers=$((failed_tiers + 1))
+    fi
+    summary+=("tier $name: $verdict, $passed tests passed, $failed failed, $((SECONDS - tier_started)) s")
+}
+
+# A tier that could not even be built fails without running.
+fail_tier() {
+    summary+=("tier $1: FAILED ($2), 0 tests passed, 0 failed, 0 s")
+    failed_tiers=$((failed_tiers + 1))
+}
+
+echo "== build: cargo test --workspace --release --no-run"
+build_ok=1
+cargo test --workspace --release --no-run || build_ok=0
+
+# The README's build (`cargo build --release --workspace`) must reuse what
+# the tests built: a dev-dependency that changes a shared crate's features
+# would make it compile the heavy tree (arrow, rerun) a second time.
+if [ "$build_ok" = 1 ]; then
+    echo "== build: cargo build --release --workspace (must compile nothing)"
+    rebuilt=$(cargo build --release --workspace 2>&1 | tee /dev/stderr | grep -E '^ *Compiling ' || true)
+    if [ -n "$rebuilt" ]; then
+        echo "error: \`cargo build --release --workspace\` compiled again what the tests built:" >&2
+        echo "$rebuilt" >&2
+        echo "a dev-dependency changes the features of a shared crate (compare \`cargo tree -e normal,build -f '{p} {f}'\` with \`-e normal,build,dev\`)" >&2
+        fail_tier build "the build and the test build differ"
+    fi
+fi
+
+run_tier vendor bash scripts/check-vendor.sh
+
+if [ "$build_ok" = 1 ]; then
+    # Every test binary runs, whatever an earlier one did.
+    run_tier workspace cargo test --workspace --release --no-fail-fast
+else
+    fail_tier workspace "the workspace did not build"
+fi
+
+# The vcan tier: the test binary built on the host, run wherever vcan0
+# exists (in the VM it sees the host's files read-only).
 vcan_test=$(cargo test -p rig-tests --release --features vcan --test vcan --no-run \
     --message-format=json 2>/dev/null |
     "$QUADRIG_PYTHON" -c '
@@ -45,13 +124,24 @@ for line in sys.stdin:
             and message.get("executable"):
         print(message["executable"])
 ')
-if [ -z "$vcan_test" ] || [ ! -x "$vcan_test" ]; then
-    echo "error: could not build the vcan test binary" >&2
+if [ "$build_ok" != 1 ]; then
+    fail_tier vcan "the rig binaries did not build"
+elif [ -z "$vcan_test" ] || [ ! -x "$vcan_test" ]; then
     cargo test -p rig-tests --release --features vcan --test vcan --no-run >&2
+    fail_tier vcan "the vcan test binary did not build"
+else
+    scratch="${QUADRIG_VCAN_SCRATCH:-/var/tmp/quadrig-vcan-scratch}"
+    rm -rf "$scratch"
+    mkdir -p "$scratch"
+    TMPDIR="$scratch" run_tier vcan bash scripts/with-vcan.sh --rwdir "$scratch" -- \
+        "$vcan_test" --test-threads=1
+fi
+
+echo "== summary ($((SECONDS - started)) s)"
+for line in "${summary[@]}"; do
+    echo "$line"
+done
+if [ "$failed_tiers" -ne 0 ]; then
+    echo "error: $failed_tiers tier(s) failed" >&2
     exit 1
 fi
-scratch="${QUADRIG_VCAN_SCRATCH:-/var/tmp/quadrig-vcan-scratch}"
-rm -rf "$scratch"
-mkdir -p "$scratch"
-TMPDIR="$scratch" bash scripts/with-vcan.sh --rwdir "$scratch" -- \
-    "$vcan_test" --test-threads=1

@@ -1,15 +1,20 @@
 #!/usr/bin/env python3
-"""Screenshot of a recording as the Rerun web viewer shows it, in headless
+"""Screenshots of a recording as the Rerun web viewer shows it, in headless
 Chromium (no display, no GPU: SwiftShader's software WebGL).
 
-    viewer-screenshot.py RECORDING.rrd OUT.png [--wait-s 45] [--size 1600x1000]
+    viewer-screenshot.py RECORDING.rrd OUT.png [--wait-s 15] [--every-s 5]
+                         [--max-s 240] [--stop-file PATH] [--size 1600x1000]
 
 Serves the recording with `rerun --web-viewer` (the `rerun` next to this
 Python, i.e. the venv of scripts/install-test-deps.sh), opens it in
-`chromium --headless`, waits for the wasm viewer to compile and render (it
-compiles in real time, so `--screenshot` alone captures the loading page),
-then takes the screenshot over the DevTools protocol. Everything it starts
-is stopped on the way out; every wait is bounded.
+`chromium --headless`, and takes screenshots over the DevTools protocol:
+the first after --wait-s, then one every --every-s, each written whole (a
+rename) to OUT-001.png, OUT-002.png, … The wasm viewer compiles and renders
+in real time, so how long that takes depends on the machine's load: a
+caller that knows what a rendered page looks like creates --stop-file once
+a shot shows it, and the script stops before its next shot; without a stop
+file it stops after --max-s. Everything it starts is stopped on the way
+out; every wait is bounded.
 """
 
 import argparse
@@ -67,12 +72,34 @@ def stop(process):
         return
 
 
+def capture(connection, request_id, path):
+    """One screenshot over DevTools, written to `path` whole (a rename)."""
+    connection.send(json.dumps({"id": request_id, "method": "Page.captureScreenshot",
+                                "params": {"format": "png"}}))
+    deadline = time.monotonic() + 60
+    while time.monotonic() < deadline:
+        message = json.loads(connection.recv())
+        if message.get("id") == request_id:
+            if "result" not in message:
+                sys.exit(f"viewer-screenshot: screenshot failed: {message}")
+            partial = path + ".part"
+            with open(partial, "wb") as out:
+                out.write(base64.b64decode(message["result"]["data"]))
+            os.replace(partial, path)
+            return
+    sys.exit("viewer-screenshot: no screenshot within 60 s")
+
+
 def main():
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("recording")
     parser.add_argument("png")
-    parser.add_argument("--wait-s", type=float, default=45.0,
-                        help="time for the viewer to load and render before the screenshot")
+    parser.add_argument("--wait-s", type=float, default=15.0,
+                        help="time for the viewer to load and render before the first shot")
+    parser.add_argument("--every-s", type=float, default=5.0, help="time between shots")
+    parser.add_argument("--max-s", type=float, default=240.0,
+                        help="no shot later than this after the page opened")
+    parser.add_argument("--stop-file", help="stop once this file exists")
     parser.add_argument("--size", default="1600x1000", help="window size WIDTHxHEIGHT")
     args = parser.parse_args()
     width, height = (int(value) for value in args.size.split("x"))
@@ -116,24 +143,26 @@ def main():
         if not pages:
             sys.exit(f"viewer-screenshot: no page in Chromium: {targets}")
         connection = websocket.create_connection(pages[0]["webSocketDebuggerUrl"], timeout=60)
-        time.sleep(args.wait_s)
-        for process, name in ((viewer, "rerun"), (browser, "chromium")):
-            if process.poll() is not None:
-                sys.exit(f"viewer-screenshot: {name} exited early ({process.returncode}); "
-                         f"log in {log.name}")
-        connection.send(json.dumps({"id": 1, "method": "Page.captureScreenshot",
-                                    "params": {"format": "png"}}))
-        deadline = time.monotonic() + 60
-        while time.monotonic() < deadline:
-            message = json.loads(connection.recv())
-            if message.get("id") == 1:
-                if "result" not in message:
-                    sys.exit(f"viewer-screenshot: screenshot failed: {message}")
-                with open(args.png, "wb") as out:
-                    out.write(base64.b64decode(message["result"]["data"]))
-                print(f"viewer-screenshot: wrote {args.png} ({width}x{height}) after {args.wait_s} s")
+        opened = time.monotonic()
+        stem = args.png[:-4] if args.png.endswith(".png") else args.png
+        shot = 0
+        next_shot = opened + args.wait_s
+        while next_shot <= opened + args.max_s:
+            time.sleep(max(0.0, next_shot - time.monotonic()))
+            if args.stop_file and os.path.exists(args.stop_file):
+                print(f"viewer-screenshot: stopped after {shot} shots")
                 return
-        sys.exit("viewer-screenshot: no screenshot within 60 s")
+            for process, name in ((viewer, "rerun"), (browser, "chromium")):
+                if process.poll() is not None:
+                    sys.exit(f"viewer-screenshot: {name} exited early ({process.returncode}); "
+                             f"log in {log.name}")
+            shot += 1
+            path = f"{stem}-{shot:03}.png"
+            capture(connection, shot, path)
+            print(f"viewer-screenshot: wrote {path} ({width}x{height}) "
+                  f"{time.monotonic() - opened:.0f} s after the page opened", flush=True)
+            next_shot += args.every_s
+        print(f"viewer-screenshot: {shot} shots in {args.max_s:.0f} s, no stop file")
     finally:
         for process in reversed(processes):
             stop(process)

@@ -54,6 +54,10 @@ pub const REALTIME_EARLY_WAKE: Duration = Duration::from_micros(200);
 /// when no producer notifies.
 const WAIT_SLICE: Duration = Duration::from_millis(20);
 
+/// How much longer than the launcher's own wait for the last report (the
+/// input timeout plus 1 s) a finished process waits to be released.
+const LINGER_MARGIN: Duration = Duration::from_secs(2);
+
 /// `--mode` values.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum)]
 pub enum ModeArg {
@@ -395,6 +399,10 @@ pub enum ProcessError {
     EscLink { tick: u64, detail: String },
     #[error("stopped by the launcher")]
     Stopped,
+    #[error(
+        "done, but the launcher did not release the rig within {waited_ms} ms (exiting anyway)"
+    )]
+    NotReleased { waited_ms: u64 },
 }
 
 impl ProcessError {
@@ -536,6 +544,28 @@ impl Shell {
                 return Err(ProcessError::StartTimeout);
             }
             self.inbox.wait((deadline - now).min(WAIT_SLICE))?;
+        }
+    }
+
+    /// After the last tick: waits until the launcher releases the rig (its
+    /// stop once every process is done), at most the launcher's own wait
+    /// for the last report plus a second, so a process whose launcher is
+    /// gone still exits.
+    pub fn linger(&self) -> Result<(), ProcessError> {
+        let until = Instant::now() + self.input_timeout + LINGER_MARGIN;
+        loop {
+            match self.check_stop() {
+                Err(ProcessError::Stopped) => return Ok(()),
+                Err(error) => return Err(error),
+                Ok(()) => {}
+            }
+            let now = Instant::now();
+            if now >= until {
+                return Err(ProcessError::NotReleased {
+                    waited_ms: (self.input_timeout + LINGER_MARGIN).as_millis() as u64,
+                });
+            }
+            self.inbox.wait((until - now).min(WAIT_SLICE))?;
         }
     }
 
@@ -739,6 +769,7 @@ impl ProcessTiming {
     ) -> Result<(), ProcessError> {
         if self.allocations_at_warmup.is_none() && tick + 1 >= ALLOCATION_WARMUP_TICKS {
             self.allocations_at_warmup = Some(rig_ipc::alloc::allocations());
+            rig_ipc::alloc::trace_from_now();
         }
         let period_ns = match self.mode {
             // No deadlines in lockstep.
@@ -783,6 +814,7 @@ impl ProcessTiming {
         let allocations = self
             .allocations_at_warmup
             .map_or(0, |at_warmup| rig_ipc::alloc::allocations() - at_warmup);
+        rig_ipc::alloc::stop_tracing();
         timing_report(&self.stats.summary(), self.first_miss_tick, allocations)
     }
 }
@@ -845,6 +877,11 @@ pub mod exit {
 /// Runs a process: resolve, connect, build everything (`setup`: models and
 /// ports, before reporting ready, so the first tick pays for nothing), wait
 /// for start, run `tick_loop` with what `setup` built, report.
+///
+/// A process that finished every tick keeps its ports until the launcher
+/// releases it ([`Shell::linger`]): a peer still in its last ticks would
+/// otherwise see a port vanish, and iceoryx2 rebuilds its connection list
+/// on that, which allocates inside that peer's tick loop.
 pub fn run_process<Built>(
     role: ProcessRole,
     args: &RunArgs,
@@ -853,7 +890,7 @@ pub fn run_process<Built>(
         &Shell,
         &ResolvedRun,
         &RunControl,
-        Built,
+        &mut Built,
     ) -> Result<TimingReport, ProcessError>,
 ) -> std::process::ExitCode {
     use std::process::ExitCode;
@@ -867,6 +904,7 @@ pub fn run_process<Built>(
     for warning in realtime::apply(&run.realtime) {
         eprintln!("{}: warning: {warning}", role.name());
     }
+    rig_ipc::alloc::read_trace_env();
     let shell = match Shell::connect(role, &run) {
         Ok(shell) => shell,
         Err(error) => {
@@ -874,7 +912,9 @@ pub fn run_process<Built>(
             return ExitCode::from(exit::FAILED);
         }
     };
-    let outcome = setup(&shell, &run).and_then(|built| {
+    let mut built = None;
+    let outcome = setup(&shell, &run).and_then(|setup| {
+        let built = built.insert(setup);
         shell.report(ProcessState::Ready, 0, None, TimingReport::default())?;
         let start = shell.await_start()?;
         tick_loop(&shell, &run, &start, built)
@@ -902,7 +942,12 @@ pub fn run_process<Built>(
             "{}: error: cannot report to the launcher: {report_error}",
             role.name()
         );
+    } else if state == ProcessState::Done
+        && let Err(linger_error) = shell.linger()
+    {
+        eprintln!("{}: warning: {linger_error}", role.name());
     }
+    drop(built);
     ExitCode::from(code)
 }
 

@@ -490,7 +490,9 @@ impl RerunSession {
         // A viewer is not recording work: it starts from this thread, at
         // normal priority.
         if sinks.contains(&RerunSink::Spawn) {
-            rerun::spawn(&rerun::SpawnOptions::default()).map_err(rerun_error)?;
+            let options = rerun::SpawnOptions::default();
+            rerun::spawn(&options).map_err(rerun_error)?;
+            wait_for_viewer(options.connect_addr(), VIEWER_START_TIMEOUT)?;
         }
         for sink in sinks {
             if let RerunSink::Save(path) = sink
@@ -583,6 +585,31 @@ impl RerunSession {
             }
         }
         flushed.and(closed)
+    }
+}
+
+/// How long a viewer started by `--rerun spawn` may take to listen. A first
+/// start on a cold machine is slow (the pip package's wrapper, then the
+/// viewer's own start-up); Rerun's gRPC sink gives up on a server it has
+/// not reached within 5 s when it is flushed, and everything sent to it is
+/// lost, so the run waits for the viewer before it sends anything.
+const VIEWER_START_TIMEOUT: Duration = Duration::from_secs(60);
+
+/// Waits until something listens on `address` (the viewer `rerun::spawn`
+/// started: it returns once the process is started, not once it listens).
+fn wait_for_viewer(address: std::net::SocketAddr, timeout: Duration) -> Result<(), RecorderError> {
+    let started = Instant::now();
+    loop {
+        if std::net::TcpStream::connect_timeout(&address, Duration::from_millis(200)).is_ok() {
+            return Ok(());
+        }
+        if started.elapsed() >= timeout {
+            return Err(RecorderError::Rerun(format!(
+                "--rerun spawn: the viewer did not listen on {address} within {} s (is `rerun` on PATH the Rerun 0.36 viewer? `rerun --version` says which)",
+                timeout.as_secs()
+            )));
+        }
+        std::thread::sleep(Duration::from_millis(50));
     }
 }
 

@@ -51,17 +51,21 @@ fn same_scenario_and_seed_give_byte_identical_telemetry() {
 fn telemetry_has_one_row_per_tick_and_the_documented_header() {
     let dir = scratch_dir("rows");
     let bytes = sim_telemetry(&scenario_path("hover-step"), &dir, &["--controller", "pid"]);
-    let mut reader = csv::Reader::from_reader(bytes.as_slice());
-    let header = reader.headers().unwrap().clone();
+    // Plain numbers and bare names: no field is ever quoted, so a split on
+    // commas reads the file exactly.
+    let text = String::from_utf8(bytes).unwrap();
+    let mut lines = text.lines();
+    let header: Vec<&str> = lines.next().unwrap().split(',').collect();
     let expected =
         "tick,t,x,y,z,roll,pitch,yaw,x_ref,y_ref,z_ref,roll_ref,pitch_ref,yaw_ref,w1,w2,w3,w4";
     for name in expected.split(',') {
-        assert!(
-            header.iter().any(|column| column == name),
-            "missing column {name}"
-        );
+        assert!(header.contains(&name), "missing column {name}");
     }
-    let rows = reader.records().count();
+    let mut rows = 0;
+    for line in lines {
+        assert_eq!(line.split(',').count(), header.len(), "row {rows}: {line}");
+        rows += 1;
+    }
     assert_eq!(rows, 8000, "hover-step lasts 8 s at 1 kHz");
     let _ = std::fs::remove_dir_all(dir);
 }

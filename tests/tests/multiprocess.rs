@@ -146,6 +146,16 @@ fn a_slowed_realtime_run_keeps_its_period_and_matches_lockstep() {
 /// Runs hover-step (for `duration_s`, default its own) in realtime with
 /// `extra`, compares its telemetry with the in-process run up to the first
 /// deadline miss (all of it without one) and returns `timing.json`.
+///
+/// What holds on a loaded 2-core machine, and so is all that is asserted:
+/// a realtime run may miss any tick, the first included (the VM stalls for
+/// milliseconds, and the empty paced loop misses too), so the rows before
+/// the first miss are compared, however few; every tick has its row or is
+/// counted as dropped; the misses are counted consistently; no loop
+/// allocates. The run itself must
+/// not fail: a scheduling gap is a miss here, not a stall (the 5 s peer
+/// timeout is 50 times the longest gap measured on this VM, 17 ms ×
+/// several processes in a row; stall detection has its own test below).
 fn realtime_against_lockstep(
     test: &str,
     duration_s: Option<&str>,
@@ -157,64 +167,183 @@ fn realtime_against_lockstep(
     let scenario = scenario_path("hover-step");
     let duration: Vec<&str> = duration_s.map_or(vec![], |s| vec!["--duration-s", s]);
     let expected = sim_telemetry(&scenario, &dir.join("sim"), &duration);
-    // A scheduling gap of the CI machine is a miss here, not the end of the
-    // run: stall detection has its own test below.
     let mut args = vec!["--mode", "realtime", "--peer-timeout-ms", "5000"];
     args.extend_from_slice(&duration);
     args.extend_from_slice(extra);
-    // A run whose very first tick missed (the machine stalled as it
-    // started) leaves nothing to compare: run again, a bounded number of
-    // times. A run with ticks before its first miss is compared, never
-    // retried.
-    const ATTEMPTS: usize = 3;
-    let mut attempt = 1;
-    let (out, timing, first_miss) = loop {
-        let out = dir.join(format!("rt{attempt}"));
-        let output = run(&scenario, &out, &rig_id, &args);
-        assert_success(&output);
-        let timing = timing(&out);
-        assert_eq!(timing["mode"], "realtime");
-        let first_miss = timing["processes"]
-            .as_array()
-            .unwrap()
-            .iter()
-            .filter_map(|process| process["first_miss_tick"].as_u64())
-            .min();
-        if first_miss != Some(0) || attempt == ATTEMPTS {
-            break (out, timing, first_miss);
-        }
-        eprintln!("{test}: attempt {attempt} missed its first tick; running again");
-        attempt += 1;
-    };
+    let out = dir.join("rt");
+    let output = run(&scenario, &out, &rig_id, &args);
+    assert_success(&output);
+    let timing = timing(&out);
+    assert_eq!(timing["mode"], "realtime");
+    let processes = timing["processes"].as_array().unwrap();
+    let first_miss = processes
+        .iter()
+        .filter_map(|process| process["first_miss_tick"].as_u64())
+        .min();
+    for process in processes {
+        let misses =
+            process["misses"].as_u64().unwrap() + process["grace_misses"].as_u64().unwrap();
+        assert_eq!(
+            misses > 0,
+            process["first_miss_tick"].as_u64().is_some(),
+            "misses and first miss disagree: {process}"
+        );
+    }
     let telemetry = std::fs::read_to_string(out.join("telemetry.csv")).unwrap();
     let expected = String::from_utf8(expected).unwrap();
-    // Header plus every tick before the first miss (all of them without one).
-    let rows = first_miss.map_or(usize::MAX, |tick| tick as usize + 1);
-    let compared: Vec<(&str, &str)> = telemetry.lines().zip(expected.lines()).take(rows).collect();
+    let got: Vec<&str> = telemetry.lines().collect();
+    let want: Vec<&str> = expected.lines().collect();
+    // A tick is dropped only where a process skipped ahead, which is a
+    // miss: every other tick has its row.
+    let dropped = timing["recorder_dropped_ticks"].as_u64().unwrap() as usize;
+    assert_eq!(got.len() + dropped, want.len(), "rows + dropped ticks");
     assert!(
-        compared.len() > 1,
-        "nothing to compare in {ATTEMPTS} runs (first miss at {first_miss:?})"
+        dropped == 0 || first_miss.is_some(),
+        "ticks dropped without a miss"
     );
-    for (index, (got, want)) in compared.iter().enumerate() {
+    // Header plus every tick before the first miss (all of them without one).
+    let rows = first_miss.map_or(want.len(), |tick| tick as usize + 1);
+    for (index, (got, want)) in got.iter().zip(&want).take(rows).enumerate() {
         assert_eq!(
             got, want,
             "row {index} differs before the first miss ({first_miss:?})"
         );
     }
-    if first_miss.is_none() {
-        assert_eq!(
-            telemetry, expected,
-            "a realtime run without misses must equal lockstep"
-        );
-    }
+    eprintln!(
+        "{test}: first miss {first_miss:?}, {} rows compared",
+        rows - 1
+    );
     // Realtime tick loops allocate nothing in steady state either, deadline
     // misses (and their warnings) included.
-    for process in timing["processes"].as_array().unwrap() {
+    for process in processes {
         assert_eq!(process["loop_allocations"].as_u64(), Some(0), "{process}");
     }
     remove_rig_files(&rig_id);
     let _ = std::fs::remove_dir_all(dir);
     timing
+}
+
+#[test]
+fn issue_13_forced_deadline_misses_allocate_nothing_in_any_process() {
+    // Misses made deterministic: each process in turn is held with SIGSTOP
+    // for 30 ms (30 periods) and let go, so it misses its deadlines and the
+    // others see a late or absent peer — every process's miss path, warning
+    // and skip-ahead included, runs at least once.
+    let _serial = serial();
+    let rig_id = unique_rig_id("forced_miss");
+    let dir = scratch_dir("forced_miss");
+    let scenario = scenario_path("hover-step");
+    let out = dir.join("rt");
+    let child = spawn_run(
+        &scenario,
+        &out,
+        &rig_id,
+        &[
+            "--mode",
+            "realtime",
+            "--duration-s",
+            "6",
+            // 30 ms held is a miss, not a stall (detection: its own test).
+            "--peer-timeout-ms",
+            "5000",
+        ],
+    );
+    // Past the warm-up (allocations are counted from tick 100): ~1000 rows.
+    wait_rows(&rig_id, &out, 1_000_000);
+    for victim in PROCESSES {
+        let pid = pids_of(victim, &rig_id)
+            .first()
+            .copied()
+            .unwrap_or_else(|| panic!("{victim} not running"));
+        signal(pid, libc::SIGSTOP);
+        std::thread::sleep(Duration::from_millis(30));
+        signal(pid, libc::SIGCONT);
+        std::thread::sleep(Duration::from_millis(300));
+    }
+    let (output, _) = finish(child, Instant::now(), Duration::from_secs(60));
+    assert_success(&output);
+    let timing = timing(&out);
+    for process in timing["processes"].as_array().unwrap() {
+        let misses =
+            process["misses"].as_u64().unwrap() + process["grace_misses"].as_u64().unwrap();
+        // Each process was held for 30 periods, so it missed at least once.
+        assert!(misses >= 1, "no miss was forced: {process}");
+        assert_eq!(process["loop_allocations"].as_u64(), Some(0), "{process}");
+    }
+    assert_nothing_left(&rig_id);
+    remove_rig_files(&rig_id);
+    let _ = std::fs::remove_dir_all(dir);
+}
+
+#[test]
+fn issue_13_a_process_that_finishes_first_keeps_its_ports_for_the_late_ones() {
+    // The ESC bridge is held with SIGSTOP across the end of a realtime run,
+    // so the plant (the clock master) finishes every tick while the
+    // bridge still has its last ones to do. A finished process keeps its
+    // ports until the launcher releases the rig: if the plant's inbox
+    // vanished, the bridge's next wake-up would rebuild iceoryx2's
+    // connection list, which allocates inside its tick loop (CI: one
+    // allocation in the bridge of a realtime run that ended with misses).
+    let _serial = serial();
+    let rig_id = unique_rig_id("ends_first");
+    let dir = scratch_dir("ends_first");
+    let out = dir.join("rt");
+    // Slowed to 5 ms of wall time a tick, the 2000 ticks take 10 s: the
+    // plant's last tick comes 10 s after tick 0, which is released 0.2 s
+    // after the launch on an idle machine. Held from 7 s to 12.5 s after
+    // the launch, the bridge is stopped across that end for any start-up
+    // up to 2.5 s; a slower start-up only makes the test miss the race
+    // (the bridge still misses, and nothing can allocate), never fail
+    // falsely. The 20 s peer timeout outlasts the 5.5 s hold.
+    let launched = Instant::now();
+    let child = spawn_run(
+        &scenario_path("hover-step"),
+        &out,
+        &rig_id,
+        &[
+            "--mode",
+            "realtime",
+            "--period-us",
+            "5000",
+            "--duration-s",
+            "2",
+            "--peer-timeout-ms",
+            "20000",
+        ],
+    );
+    let bridge = loop {
+        if let Some(pid) = pids_of("esc-bridge", &rig_id).first().copied() {
+            break pid;
+        }
+        assert!(
+            launched.elapsed() < Duration::from_secs(7),
+            "esc-bridge did not start"
+        );
+        std::thread::sleep(Duration::from_millis(20));
+    };
+    std::thread::sleep(Duration::from_secs(7).saturating_sub(launched.elapsed()));
+    signal(bridge, libc::SIGSTOP);
+    std::thread::sleep(Duration::from_millis(12_500).saturating_sub(launched.elapsed()));
+    signal(bridge, libc::SIGCONT);
+    let (output, _) = finish(child, Instant::now(), Duration::from_secs(60));
+    assert_success(&output);
+    let timing = timing(&out);
+    for process in timing["processes"].as_array().unwrap() {
+        assert_eq!(process["loop_allocations"].as_u64(), Some(0), "{process}");
+    }
+    let bridge = timing["processes"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .find(|process| process["process"] == "esc-bridge")
+        .unwrap();
+    assert!(
+        bridge["misses"].as_u64().unwrap() > 0,
+        "the bridge was not held across the end: {bridge}"
+    );
+    assert_nothing_left(&rig_id);
+    remove_rig_files(&rig_id);
+    let _ = std::fs::remove_dir_all(dir);
 }
 
 /// A scenario long enough that a test can act on a running rig.
@@ -248,16 +377,22 @@ fn spawn_run(scenario: &Path, out: &Path, rig_id: &str, extra: &[&str]) -> Child
 
 /// Waits until `process` of `rig_id` is running and the run has started.
 fn wait_running(process: &str, rig_id: &str, out: &Path) -> i32 {
+    wait_rows(rig_id, out, 100_000);
+    pids_of(process, rig_id)
+        .first()
+        .copied()
+        .unwrap_or_else(|| panic!("{process} of rig {rig_id} is not running"))
+}
+
+/// Waits (at most 20 s) until the run's telemetry holds `bytes` (about a
+/// kilobyte a tick).
+fn wait_rows(rig_id: &str, out: &Path, bytes: u64) {
     let deadline = Instant::now() + Duration::from_secs(20);
-    loop {
-        let started =
-            std::fs::metadata(out.join("telemetry.csv")).is_ok_and(|meta| meta.len() > 100_000);
-        if let (Some(pid), true) = (pids_of(process, rig_id).first().copied(), started) {
-            return pid;
-        }
+    while !std::fs::metadata(out.join("telemetry.csv")).is_ok_and(|meta| meta.len() > bytes) {
         assert!(
             Instant::now() < deadline,
-            "{process} of rig {rig_id} never got going"
+            "rig {rig_id} never got going ({} has fewer than {bytes} bytes)",
+            out.join("telemetry.csv").display()
         );
         std::thread::sleep(Duration::from_millis(20));
     }

@@ -554,22 +554,32 @@ fn issue_5_connect_and_save_at_once_both_get_every_tick() {
     assert_blueprint(&received);
 }
 
-#[test]
-fn issue_5_spawn_starts_a_viewer_and_streams_every_tick_to_it() {
-    // `rerun` on PATH is a wrapper that makes the viewer headless: it saves
-    // what it receives instead of opening a window (CI has no display).
-    let dir = scratch_dir("rerun-spawn");
+/// `rig sim … --rerun spawn` with `rerun` on PATH a wrapper that makes the
+/// viewer headless (it saves what it receives to `DIR/spawned.rrd` instead
+/// of opening a window: CI has no display) and starts it `delay_s` late,
+/// as a viewer's first start on a cold machine is; returns the recording
+/// after the viewer has written it.
+fn spawn_late_viewer(test: &str, delay_s: u32) -> PathBuf {
+    // A spawned viewer listens on Rerun's default port, and a second spawn
+    // would stream to the first one's viewer: one at a time.
+    static DEFAULT_PORT: std::sync::Mutex<()> = std::sync::Mutex::new(());
+    let _port = DEFAULT_PORT
+        .lock()
+        .unwrap_or_else(std::sync::PoisonError::into_inner);
+    let dir = scratch_dir(test);
     let bin = dir.join("bin");
     std::fs::create_dir_all(&bin).unwrap();
     let spawned = dir.join("spawned.rrd");
     let spawned_arg = spawned.to_str().unwrap().to_string();
     let wrapper = bin.join("rerun");
+    // Rerun's spawn asks `rerun --version` first and waits for the answer:
+    // that answers at once; the viewer itself comes up late.
     std::fs::write(
         &wrapper,
         format!(
-            "#!/bin/sh\nexec '{}' --save '{}' \"$@\"\n",
-            rerun_cli().display(),
-            spawned_arg
+            "#!/bin/sh\ncase \"$1\" in --version) exec '{rerun}' --version ;; esac\n\
+             sleep {delay_s}\nexec '{rerun}' --save '{spawned_arg}' \"$@\"\n",
+            rerun = rerun_cli().display(),
         ),
     )
     .unwrap();
@@ -579,6 +589,9 @@ fn issue_5_spawn_starts_a_viewer_and_streams_every_tick_to_it() {
         .unwrap();
     let status = stream_sim(&["--rerun", "spawn"], &dir, Some(&bin));
     let spawned_viewers = pids_with_arg(&spawned_arg);
+    // A wrapper still sleeping (a launcher that gave up early) goes too, or
+    // its viewer would come up after the test and hold the port.
+    interrupt_and_wait(wrapper.to_str().unwrap());
     interrupt_and_wait(&spawned_arg);
     assert!(
         status.success(),
@@ -589,7 +602,28 @@ fn issue_5_spawn_starts_a_viewer_and_streams_every_tick_to_it() {
         !spawned_viewers.is_empty(),
         "rig --rerun spawn started no viewer"
     );
+    spawned
+}
+
+#[test]
+fn issue_5_spawn_starts_a_viewer_and_streams_every_tick_to_it() {
+    let spawned = spawn_late_viewer("rerun-spawn", 0);
     assert_complete(&rows_per_entity(&spawned), "", 2000, false);
+    assert_blueprint(&spawned);
+}
+
+#[test]
+fn issue_13_a_viewer_that_starts_late_still_gets_the_static_scene_and_every_tick() {
+    // 7 s late: longer than the run itself (2 s of ticks take well under a
+    // second), so without a wait every message, the store info, the
+    // blueprint and the static scene first, would be sent before the viewer
+    // listens; and longer than the 5 s within which Rerun's gRPC sink must
+    // have connected when it is flushed (before the launcher waited for the
+    // viewer, this run failed with "gRPC has been unable to connect for 5s"
+    // and the viewer got nothing).
+    let spawned = spawn_late_viewer("rerun-spawn-late", 7);
+    assert_complete(&rows_per_entity(&spawned), "", 2000, false);
+    assert_blueprint(&spawned);
 }
 
 /// An RGB screenshot.
@@ -659,25 +693,79 @@ fn issue_5_web_viewer_opens_a_recording_in_the_blueprint_layout() {
     // A ship-deck recording in the Rerun web viewer in headless Chromium
     // (scripts/viewer-screenshot.py, 1600×1000 window). The blueprint puts
     // the 3D view on the left half of the viewport and four stacked plot
-    // views (attitude, ESO, motors, disturbance) on the right. A loading or
-    // blank page, or the viewer's own automatic layout, fails:
-    // - the 3D view: the left region is mostly the 3D background (a green
-    //   tinted gradient) or the deck plate;
-    // - four view title bars, one above the other, in the right region;
-    // - each of the four plots has drawn lines.
+    // views (attitude, ESO, motors, disturbance) on the right; see
+    // [`layout_problem`] for what a shot must show.
+    //
+    // How long the wasm viewer takes to compile and render depends on the
+    // machine's load (SwiftShader renders on the CPU the tests share), so
+    // the script takes a shot every 5 s and the test checks each as it
+    // comes: the first that shows the layout passes. The bound: 240 s, four
+    // times the 60 s a single fixed wait needed on an idle CI machine. A
+    // page still loading, blank, or in the viewer's own automatic layout
+    // for all of it fails, with the last shot's problem.
     let dir = scratch_dir("rerun-screenshot");
     let rrd = record_sim("ship-deck", "6", &dir);
     let shot = dir.join("viewer.png");
+    let stop = dir.join("stop");
     let python = rerun_cli().with_file_name("python");
     let script = Path::new(env!("CARGO_MANIFEST_DIR")).join("../scripts/viewer-screenshot.py");
-    let output = Command::new(&python)
+    let mut child = Command::new(&python)
         .arg(&script)
         .arg(&rrd)
         .arg(&shot)
-        .args(["--wait-s", "60", "--size", "1600x1000"])
-        .output()
+        .args(["--wait-s", "15", "--every-s", "5", "--max-s", "240"])
+        .args(["--size", "1600x1000", "--stop-file"])
+        .arg(&stop)
+        .stdout(std::fs::File::create(dir.join("screenshot.log")).unwrap())
+        .stderr(std::fs::File::create(dir.join("screenshot.err")).unwrap())
+        .spawn()
         .expect("run scripts/viewer-screenshot.py");
-    succeeded(&output);
+    // The script's own bound plus a shot's 60 s and its clean-up.
+    let deadline = Instant::now() + Duration::from_secs(240 + 60 + 60);
+    let mut checked = 0;
+    let mut last_problem = String::from("no screenshot was taken");
+    let passed = loop {
+        let next = dir.join(format!("viewer-{:03}.png", checked + 1));
+        if next.exists() {
+            checked += 1;
+            match layout_problem(&Screenshot::load(&next)) {
+                None => {
+                    std::fs::write(&stop, b"").unwrap();
+                    break Some(next);
+                }
+                Some(problem) => {
+                    last_problem = format!("{problem}; screenshot: {}", next.display())
+                }
+            }
+            continue;
+        }
+        if let Some(status) = child.try_wait().expect("wait for the script") {
+            assert!(
+                status.success(),
+                "viewer-screenshot.py failed: {}",
+                std::fs::read_to_string(dir.join("screenshot.err")).unwrap_or_default()
+            );
+            // Shots written just before it ended.
+            if !dir.join(format!("viewer-{:03}.png", checked + 1)).exists() {
+                break None;
+            }
+            continue;
+        }
+        if Instant::now() > deadline {
+            let _ = child.kill();
+            panic!("viewer-screenshot.py did not finish within its bound");
+        }
+        std::thread::sleep(Duration::from_millis(200));
+    };
+    // Bounded: the script stops before its next shot, 5 s away at most.
+    let stopping = Instant::now();
+    while child.try_wait().expect("wait for the script").is_none() {
+        if stopping.elapsed() > Duration::from_secs(120) {
+            let _ = child.kill();
+            panic!("viewer-screenshot.py did not stop");
+        }
+        std::thread::sleep(Duration::from_millis(100));
+    }
     // The viewer it served the file with is gone, with its children (the
     // venv's `rerun` is a wrapper around the real binary: a leftover viewer
     // once kept burning CPU after the test).
@@ -686,19 +774,31 @@ fn issue_5_web_viewer_opens_a_recording_in_the_blueprint_layout() {
         leftovers.is_empty(),
         "viewer processes left running: {leftovers:?}"
     );
-    let image = Screenshot::load(&shot);
-    let where_saved = format!("screenshot: {}", shot.display());
+    let passed = passed
+        .unwrap_or_else(|| panic!("{checked} screenshots, none in the layout: {last_problem}"));
+    eprintln!(
+        "screenshot {checked} shows the layout: {}",
+        passed.display()
+    );
+}
 
+/// What is wrong with a screenshot of the ship-deck recording, if anything:
+/// - the 3D view: the left region is mostly the 3D background (a green
+///   tinted gradient) or the deck plate, and something is drawn on it;
+/// - four view title bars, one above the other, in the right region;
+/// - each of the four plots has drawn lines.
+fn layout_problem(image: &Screenshot) -> Option<String> {
     let scene = image.fraction((0.14, 0.45), (0.10, 0.65), |[r, g, b]| {
         let green_background = g > r.saturating_add(8) && g > b.saturating_add(8);
         let deck = (100..=140).contains(&r) && g > r && g.abs_diff(b) < 20;
         green_background || deck
     });
-    assert!(
-        scene > 0.5,
-        "the left of the viewport is not the 3D view ({:.0} % 3D background); {where_saved}",
-        100.0 * scene
-    );
+    if scene <= 0.5 {
+        return Some(format!(
+            "the left of the viewport is not the 3D view ({:.0} % 3D background)",
+            100.0 * scene
+        ));
+    }
 
     // …and draws the scene, not just its background: the deck plate, the
     // trajectory, the rotors, the wind arrow.
@@ -706,11 +806,12 @@ fn issue_5_web_viewer_opens_a_recording_in_the_blueprint_layout() {
         let [r, g, b] = pixel;
         is_saturated(pixel) || ((100..=140).contains(&r) && g > r && g.abs_diff(b) < 20)
     });
-    assert!(
-        drawn > 0.01,
-        "the 3D view shows no scene ({:.2} % drawn); {where_saved}",
-        100.0 * drawn
-    );
+    if drawn <= 0.01 {
+        return Some(format!(
+            "the 3D view shows no scene ({:.2} % drawn)",
+            100.0 * drawn
+        ));
+    }
 
     // Title bars in the plot region: rows that are mostly title-bar grey
     // (titles and tab names cover the rest), in runs of ≥ 8 rows.
@@ -741,11 +842,11 @@ fn issue_5_web_viewer_opens_a_recording_in_the_blueprint_layout() {
         .copied()
         .filter(|row| *row < image.height * 3 / 4)
         .collect();
-    assert_eq!(
-        plot_bars.len(),
-        4,
-        "expected 4 stacked plot views, title bars at rows {bars:?}; {where_saved}"
-    );
+    if plot_bars.len() != 4 {
+        return Some(format!(
+            "expected 4 stacked plot views, title bars at rows {bars:?}"
+        ));
+    }
     for (index, top) in plot_bars.iter().enumerate() {
         let bottom = plot_bars
             .get(index + 1)
@@ -759,11 +860,13 @@ fn issue_5_web_viewer_opens_a_recording_in_the_blueprint_layout() {
             ),
             is_saturated,
         );
-        assert!(
-            lines > 0.002,
-            "plot view {} (rows {top}..{bottom}) has no lines ({:.2} % coloured); {where_saved}",
-            index + 1,
-            100.0 * lines
-        );
+        if lines <= 0.002 {
+            return Some(format!(
+                "plot view {} (rows {top}..{bottom}) has no lines ({:.2} % coloured)",
+                index + 1,
+                100.0 * lines
+            ));
+        }
     }
+    None
 }

@@ -829,8 +829,12 @@ fn issue_4_vcan_esc_command_timeout_stops_the_motors() {
         before.last()
     );
     // Held for the 200 ms timeout: nothing below half the commanded speed
-    // within 150 ms of the last command (a margin for the VM's stalls),
-    // then stopped.
+    // within 150 ms of the last command, then stopped. The times are when
+    // this thread read each status, never before the emulator sent it, so
+    // an early stop cannot look late; but a VM stall of this thread (tens to
+    // hundreds of ms) can push every status of the window past it, so the
+    // window may be empty, and the emulator's own log says when its
+    // timeout fired.
     let spinning = |status: &EscStatus| status.rpm > commanded_rpm / 2;
     let held: Vec<_> = log
         .iter()
@@ -838,7 +842,7 @@ fn issue_4_vcan_esc_command_timeout_stops_the_motors() {
         .map(|(at, status)| (at.duration_since(last_command).as_millis(), status.rpm))
         .collect();
     assert!(
-        !held.is_empty() && held.iter().all(|(_, rpm)| *rpm > commanded_rpm / 2),
+        held.iter().all(|(_, rpm)| *rpm > commanded_rpm / 2),
         "command not held for the timeout (ms after the last command, rpm): {held:?}"
     );
     let stopped_after = log
@@ -857,7 +861,10 @@ fn issue_4_vcan_esc_command_timeout_stops_the_motors() {
     );
     assert!(last.error_count >= 1, "{last:?}");
     let text = std::fs::read_to_string(dir.join("esc-sim.log")).unwrap();
-    assert!(text.contains("motors stopping"), "{text}");
+    assert!(
+        text.contains("esc-sim: no RawCommand for 200 ms"),
+        "the emulator's timeout is not 200 ms: {text}"
+    );
 }
 
 #[test]

@@ -42,15 +42,15 @@ fn main() -> std::process::ExitCode {
             let esc = shell.node.waker(ProcessRole::EscBridge)?;
             Ok((controller, states, output, esc))
         },
-        |shell, run, start, (mut controller, states, output, esc)| {
+        |shell, run, start, (controller, states, output, esc)| {
             relay_loop(
                 shell,
                 run,
                 start,
                 ROLE,
-                (&states, ProcessRole::Plant),
-                (&output, "motor command"),
-                &esc,
+                (&*states, ProcessRole::Plant),
+                (&*output, "motor command"),
+                esc,
                 |state| Ok(controller.update_from_state(state)),
             )
         },

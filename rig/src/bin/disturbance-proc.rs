@@ -40,15 +40,15 @@ fn main() -> std::process::ExitCode {
             let plant = shell.node.waker(ProcessRole::Plant)?;
             Ok((model, states, output, plant))
         },
-        |shell, run, start, (mut model, states, output, plant)| {
+        |shell, run, start, (model, states, output, plant)| {
             relay_loop(
                 shell,
                 run,
                 start,
                 ROLE,
-                (&states, ProcessRole::Plant),
-                (&output, "disturbance"),
-                &plant,
+                (&*states, ProcessRole::Plant),
+                (&*output, "disturbance"),
+                plant,
                 |state| Ok(model.sample_for(state)),
             )
         },

@@ -85,15 +85,15 @@ fn run_simulated(args: &RunArgs) -> std::process::ExitCode {
             let (commands, output, plant) = ports(shell)?;
             Ok((build_esc(&run.scenario), commands, output, plant))
         },
-        |shell, run, start, (mut bank, commands, output, plant)| {
+        |shell, run, start, (bank, commands, output, plant)| {
             let outcome = relay_loop(
                 shell,
                 run,
                 start,
                 ROLE,
-                (&commands, ProcessRole::Controller),
-                (&output, "ESC feedback"),
-                &plant,
+                (&*commands, ProcessRole::Controller),
+                (&*output, "ESC feedback"),
+                plant,
                 |command| Ok(bank.update(command)),
             );
             // Failsafe: the simulated motors spin down.
@@ -140,52 +140,79 @@ fn bridge_config(run: &ResolvedRun, can: &CanArgs) -> Result<BridgeConfig, Proce
     })
 }
 
+/// The bridge's CAN socket, with every frame logged when `--can-log` asks.
+enum CanPort {
+    Plain(SocketCanBus),
+    Logged {
+        bus: LoggedBus<SocketCanBus, BufWriter<File>, fn() -> f64>,
+        path: std::path::PathBuf,
+    },
+}
+
+impl CanPort {
+    /// Opens `interface`, and creates the log file (before the rig starts,
+    /// so a path that cannot be written is refused up front).
+    fn open(interface: &str, can_log: Option<&std::path::Path>) -> Result<Self, ProcessError> {
+        let bus = SocketCanBus::open(interface).map_err(link_error(0))?;
+        let Some(path) = can_log else {
+            return Ok(Self::Plain(bus));
+        };
+        let file = File::create(path).map_err(|error| ProcessError::EscLink {
+            tick: 0,
+            detail: format!("cannot create --can-log {}: {error}", path.display()),
+        })?;
+        let clock: fn() -> f64 = wall_clock_s;
+        Ok(Self::Logged {
+            bus: LoggedBus::new(bus, BufWriter::new(file), clock),
+            path: path.to_path_buf(),
+        })
+    }
+
+    fn bus(&mut self) -> &mut dyn CanBus {
+        match self {
+            Self::Plain(bus) => bus,
+            Self::Logged { bus, .. } => bus,
+        }
+    }
+
+    /// Flushes the log; a log that lost frames is a warning, not a failure
+    /// of the run.
+    fn finish_log(&mut self) {
+        if let Self::Logged { bus, path } = self
+            && let Some(error) = bus.log_error.take().or(bus.flush().err())
+        {
+            eprintln!(
+                "esc-bridge: warning: --can-log {} is incomplete: {error}",
+                path.display()
+            );
+        }
+    }
+}
+
 fn run_can(args: &Args, interface: &str) -> std::process::ExitCode {
     run_process(
         ROLE,
         &args.run,
         |shell, run| {
             let bridge = CanEscBridge::new(bridge_config(run, &args.can)?);
-            let bus = SocketCanBus::open(interface).map_err(link_error(0))?;
+            let port = CanPort::open(interface, args.can.can_log.as_deref())?;
             let (commands, output, plant) = ports(shell)?;
-            Ok((bridge, bus, commands, output, plant))
+            Ok((bridge, port, commands, output, plant))
         },
-        |shell, run, start, (mut bridge, bus, commands, output, plant)| {
-            let tick_loop = |bus: &mut dyn CanBus, bridge: &mut CanEscBridge| {
-                let outcome = relay_loop(
-                    shell,
-                    run,
-                    start,
-                    ROLE,
-                    (&commands, ProcessRole::Controller),
-                    (&output, "ESC feedback"),
-                    &plant,
-                    |command| answer(bus, bridge, run, shell.input_timeout(), command),
-                );
-                failsafe(bus, bridge);
-                outcome
-            };
-            let outcome = match &args.can.can_log {
-                None => {
-                    let mut bus = bus;
-                    tick_loop(&mut bus, &mut bridge)
-                }
-                Some(path) => {
-                    let file = File::create(path).map_err(|error| ProcessError::EscLink {
-                        tick: 0,
-                        detail: format!("cannot create --can-log {}: {error}", path.display()),
-                    })?;
-                    let mut logged = LoggedBus::new(bus, BufWriter::new(file), wall_clock_s);
-                    let outcome = tick_loop(&mut logged, &mut bridge);
-                    if let Some(error) = logged.log_error.take().or(logged.flush().err()) {
-                        eprintln!(
-                            "esc-bridge: warning: --can-log {} is incomplete: {error}",
-                            path.display()
-                        );
-                    }
-                    outcome
-                }
-            };
+        |shell, run, start, (bridge, port, commands, output, plant)| {
+            let bus = port.bus();
+            let outcome = relay_loop(
+                shell,
+                run,
+                start,
+                ROLE,
+                (&*commands, ProcessRole::Controller),
+                (&*output, "ESC feedback"),
+                plant,
+                |command| answer(bus, bridge, run, shell.input_timeout(), command),
+            );
+            failsafe(bus, bridge);
+            port.finish_log();
             let stats = bridge.stats();
             eprintln!(
                 "esc-bridge: CAN {interface}: {} frames sent, {} received, {} esc.Status, {} CRC errors, {} malformed, {} out of sequence, {} lost to receive-queue overflow, {} unexpected, {} send errors, {} stale ESC-ticks",

@@ -141,10 +141,10 @@ fn tick_loop(
     shell: &Shell,
     run: &ResolvedRun,
     start: &RunControl,
-    built: Built,
+    built: &mut Built,
 ) -> Result<TimingReport, ProcessError> {
     let Built {
-        mut plant,
+        plant,
         states,
         disturbances,
         feedbacks,
@@ -189,7 +189,7 @@ fn tick_loop(
                 let started = Instant::now();
                 let deadline = started + shell.input_timeout();
                 loop {
-                    while let Some(sample) = ipc::receive(&progress, "recorder progress")? {
+                    while let Some(sample) = ipc::receive(progress, "recorder progress")? {
                         recorded_through = Some(sample.stamp.tick);
                     }
                     let allowed = recorded_through
@@ -219,7 +219,7 @@ fn tick_loop(
             lateness_ns: release.lateness_ns,
             execution_ns: step_ns,
         };
-        ipc::send(&states, state, "plant state")?;
+        ipc::send(states, state, "plant state")?;
         wake_disturbance.wake()?;
         wake_controller.wake()?;
 
@@ -239,10 +239,10 @@ fn tick_loop(
             }
         };
         loop {
-            while let Some(sample) = ipc::receive(&disturbances, "disturbance")? {
+            while let Some(sample) = ipc::receive(disturbances, "disturbance")? {
                 disturbance.offer(sample, tick)?;
             }
-            while let Some(sample) = ipc::receive(&feedbacks, "ESC feedback")? {
+            while let Some(sample) = ipc::receive(feedbacks, "ESC feedback")? {
                 feedback.offer(sample, tick)?;
             }
             if disturbance.current.is_some() && feedback.current.is_some() {
