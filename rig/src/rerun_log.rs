@@ -811,6 +811,14 @@ impl RerunRecorder {
             stream
                 .flush_with_timeout(FLUSH_TIMEOUT)
                 .map_err(rerun_error)?;
+        } else {
+            // The static scene is logged as rows, which Rerun's batcher
+            // holds until its next tick, while the per-tick chunks pass
+            // straight through: without this flush the names and geometry
+            // could follow every tick on the wire, and a viewer stopped
+            // before it wrote its last messages would have the data
+            // without them. The flush orders them first; it does not wait.
+            stream.flush_async().map_err(rerun_error)?;
         }
         let (sender, receiver) = sync_channel(delivery.queue_batches());
         let worker = BatchSender::new(stream, session.chunks.clone(), prefix, timing);

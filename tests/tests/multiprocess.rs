@@ -59,6 +59,14 @@ fn timing(out: &Path) -> serde_json::Value {
     serde_json::from_str(&std::fs::read_to_string(out.join("timing.json")).unwrap()).unwrap()
 }
 
+/// Every process of the run reports a tick loop that allocated nothing in
+/// steady state (after tick 100).
+fn assert_no_loop_allocations(timing: &serde_json::Value) {
+    for process in timing["processes"].as_array().unwrap() {
+        assert_eq!(process["loop_allocations"].as_u64(), Some(0), "{process}");
+    }
+}
+
 fn assert_nothing_left(rig_id: &str) {
     for process in PROCESSES {
         let left = pids_of(process, rig_id);
@@ -152,10 +160,10 @@ fn a_slowed_realtime_run_keeps_its_period_and_matches_lockstep() {
 /// milliseconds, and the empty paced loop misses too), so the rows before
 /// the first miss are compared, however few; every tick has its row or is
 /// counted as dropped; the misses are counted consistently; no loop
-/// allocates. The run itself must
-/// not fail: a scheduling gap is a miss here, not a stall (the 5 s peer
-/// timeout is 50 times the longest gap measured on this VM, 17 ms ×
-/// several processes in a row; stall detection has its own test below).
+/// allocates. The run itself must not fail: a scheduling gap is a miss
+/// here, not a stall (the 5 s peer timeout is about 300 times the longest
+/// stall the empty paced loop saw on this VM, 17 ms; stall detection has
+/// its own test below).
 fn realtime_against_lockstep(
     test: &str,
     duration_s: Option<&str>,
@@ -215,9 +223,7 @@ fn realtime_against_lockstep(
     );
     // Realtime tick loops allocate nothing in steady state either, deadline
     // misses (and their warnings) included.
-    for process in processes {
-        assert_eq!(process["loop_allocations"].as_u64(), Some(0), "{process}");
-    }
+    assert_no_loop_allocations(&timing);
     remove_rig_files(&rig_id);
     let _ = std::fs::remove_dir_all(dir);
     timing
@@ -268,8 +274,8 @@ fn issue_13_forced_deadline_misses_allocate_nothing_in_any_process() {
             process["misses"].as_u64().unwrap() + process["grace_misses"].as_u64().unwrap();
         // Each process was held for 30 periods, so it missed at least once.
         assert!(misses >= 1, "no miss was forced: {process}");
-        assert_eq!(process["loop_allocations"].as_u64(), Some(0), "{process}");
     }
+    assert_no_loop_allocations(&timing);
     assert_nothing_left(&rig_id);
     remove_rig_files(&rig_id);
     let _ = std::fs::remove_dir_all(dir);
@@ -328,9 +334,7 @@ fn issue_13_a_process_that_finishes_first_keeps_its_ports_for_the_late_ones() {
     let (output, _) = finish(child, Instant::now(), Duration::from_secs(60));
     assert_success(&output);
     let timing = timing(&out);
-    for process in timing["processes"].as_array().unwrap() {
-        assert_eq!(process["loop_allocations"].as_u64(), Some(0), "{process}");
-    }
+    assert_no_loop_allocations(&timing);
     let bridge = timing["processes"]
         .as_array()
         .unwrap()

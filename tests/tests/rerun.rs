@@ -131,6 +131,30 @@ fn assert_complete(rows: &Rows, prefix: &str, ticks: u64, timing: bool) {
     }
 }
 
+/// The static line names of `/series` come before its first per-tick chunk
+/// in the recording: a viewer that got only the start of a stream (one
+/// stopped before it wrote its last messages) still names its lines.
+fn assert_static_first(rrd: &Path) {
+    let output = Command::new(rerun_cli())
+        .args(["rrd", "print"])
+        .arg(rrd)
+        .output()
+        .expect("run rerun rrd print");
+    let text = String::from_utf8_lossy(&output.stdout);
+    let series = format!(" - /{SERIES_ENTITY} - data columns: [");
+    let chunks: Vec<&str> = text
+        .lines()
+        .filter(|line| line.starts_with("Chunk(") && line.contains(&series))
+        .collect();
+    let names = chunks.iter().position(|line| line.contains("_names"));
+    let ticks = chunks.iter().position(|line| !line.contains("_names"));
+    assert!(
+        matches!((names, ticks), (Some(names), Some(ticks)) if names < ticks),
+        "{}: the line names are not ahead of the ticks: {chunks:#?}",
+        rrd.display()
+    );
+}
+
 /// The recording carries a blueprint (the default layout), activated.
 fn assert_blueprint(rrd: &Path) {
     let output = Command::new(rerun_cli())
@@ -421,6 +445,19 @@ fn issue_5_bad_rerun_sinks_are_refused_before_anything_runs() {
     }
 }
 
+/// Restores the default action of SIGINT in this process, so the viewers
+/// it starts (directly or through `rig`) inherit it: a shell without job
+/// control starts background commands with SIGINT ignored (`bash
+/// scripts/test.sh &`), and an ignored SIGINT is inherited across exec,
+/// so the viewers would never finish their files.
+fn default_sigint() {
+    static ONCE: std::sync::Once = std::sync::Once::new();
+    ONCE.call_once(|| {
+        // SAFETY: installs the default disposition; no handler runs.
+        unsafe { libc::signal(libc::SIGINT, libc::SIG_DFL) };
+    });
+}
+
 /// A TCP port nobody listens on right now.
 fn free_port() -> u16 {
     let listener = std::net::TcpListener::bind("127.0.0.1:0").expect("bind");
@@ -447,10 +484,21 @@ fn pids_with_arg(arg: &str) -> Vec<u32> {
     pids
 }
 
-/// Interrupts (Ctrl-C: the viewer finishes its file) every process with
-/// `arg` and waits, bounded, until they are gone.
+/// Interrupts (Ctrl-C: the viewer finishes its file) the Rerun viewer with
+/// `arg` and waits, bounded, until every process with `arg` is gone.
+///
+/// Only the viewer itself is interrupted: the pip package's `rerun` is a
+/// Python wrapper that, interrupted too, gives the viewer 0.25 s and then
+/// SIGKILLs it, which can cut the end off the file it is finishing (a
+/// first, slow run once lost its last messages that way). The wrapper
+/// exits when the viewer does.
 fn interrupt_and_wait(arg: &str) {
     for pid in pids_with_arg(arg) {
+        let program = std::fs::read(format!("/proc/{pid}/cmdline")).unwrap_or_default();
+        let program = program.split(|byte| *byte == 0).next().unwrap_or_default();
+        if !program.ends_with(b"/rerun_cli/rerun") {
+            continue;
+        }
         let _ = Command::new("kill")
             .args(["-INT", &pid.to_string()])
             .status();
@@ -480,6 +528,7 @@ fn stream_sim(rerun: &[&str], dir: &Path, path_prefix: Option<&Path>) -> std::pr
         dir.to_str().unwrap(),
     ];
     args.extend_from_slice(rerun);
+    default_sigint();
     let mut command = Command::new(rig_tests::rig_binary());
     command
         .args(&args)
@@ -510,6 +559,7 @@ fn issue_5_connect_and_save_at_once_both_get_every_tick() {
     let received_arg = received.to_str().unwrap().to_string();
     let port = free_port();
     // A headless viewer: a gRPC server that saves what it receives.
+    default_sigint();
     let mut server = Command::new(rerun_cli())
         .args(["--bind", "127.0.0.1", "--port", &port.to_string(), "--save"])
         .arg(&received)
@@ -552,6 +602,8 @@ fn issue_5_connect_and_save_at_once_both_get_every_tick() {
     assert_complete(&rows_per_entity(&local), "", 2000, false);
     assert_complete(&rows_per_entity(&received), "", 2000, false);
     assert_blueprint(&received);
+    assert_static_first(&received);
+    assert_static_first(&local);
 }
 
 /// `rig sim … --rerun spawn` with `rerun` on PATH a wrapper that makes the
@@ -610,6 +662,7 @@ fn issue_5_spawn_starts_a_viewer_and_streams_every_tick_to_it() {
     let spawned = spawn_late_viewer("rerun-spawn", 0);
     assert_complete(&rows_per_entity(&spawned), "", 2000, false);
     assert_blueprint(&spawned);
+    assert_static_first(&spawned);
 }
 
 #[test]
@@ -624,6 +677,7 @@ fn issue_13_a_viewer_that_starts_late_still_gets_the_static_scene_and_every_tick
     let spawned = spawn_late_viewer("rerun-spawn-late", 7);
     assert_complete(&rows_per_entity(&spawned), "", 2000, false);
     assert_blueprint(&spawned);
+    assert_static_first(&spawned);
 }
 
 /// An RGB screenshot.

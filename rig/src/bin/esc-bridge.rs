@@ -29,7 +29,10 @@ use rig::process::{CanArgs, ProcessError, ResolvedRun, RunArgs, Shell, relay_loo
 use rig::sim::{build_esc, esc_motor};
 use rig_ipc::ipc::{CHAIN_BUFFER, Transport, Waker};
 use rig_ipc::realtime;
-use rig_msgs::{EscFeedback, MotorCommand, ProcessRole, RunMode, TICK_PERIOD_NS, services};
+use rig_msgs::{
+    EscFeedback, MotorCommand, ProcessRole, RunControl, RunMode, TICK_PERIOD_NS, TimingReport,
+    services,
+};
 
 // Counts every allocation so the run reports its tick loop's (zero).
 #[global_allocator]
@@ -77,25 +80,34 @@ fn ports(shell: &Shell) -> Result<Ports, ProcessError> {
     ))
 }
 
+/// The bridge's tick loop: each motor command answered with `compute`'s
+/// feedback.
+fn bridge_loop(
+    shell: &Shell,
+    run: &ResolvedRun,
+    start: &RunControl,
+    (commands, output, plant): &Ports,
+    compute: impl FnMut(&MotorCommand) -> Result<EscFeedback, ProcessError>,
+) -> Result<TimingReport, ProcessError> {
+    relay_loop(
+        shell,
+        run,
+        start,
+        ROLE,
+        (commands, ProcessRole::Controller),
+        (output, "ESC feedback"),
+        plant,
+        compute,
+    )
+}
+
 fn run_simulated(args: &RunArgs) -> std::process::ExitCode {
     run_process(
         ROLE,
         args,
-        |shell, run| {
-            let (commands, output, plant) = ports(shell)?;
-            Ok((build_esc(&run.scenario), commands, output, plant))
-        },
-        |shell, run, start, (bank, commands, output, plant)| {
-            let outcome = relay_loop(
-                shell,
-                run,
-                start,
-                ROLE,
-                (&*commands, ProcessRole::Controller),
-                (&*output, "ESC feedback"),
-                plant,
-                |command| Ok(bank.update(command)),
-            );
+        |shell, run| Ok((build_esc(&run.scenario), ports(shell)?)),
+        |shell, run, start, (bank, ports)| {
+            let outcome = bridge_loop(shell, run, start, ports, |command| Ok(bank.update(command)));
             // Failsafe: the simulated motors spin down.
             bank.update(&MotorCommand::default());
             outcome
@@ -196,21 +208,13 @@ fn run_can(args: &Args, interface: &str) -> std::process::ExitCode {
         |shell, run| {
             let bridge = CanEscBridge::new(bridge_config(run, &args.can)?);
             let port = CanPort::open(interface, args.can.can_log.as_deref())?;
-            let (commands, output, plant) = ports(shell)?;
-            Ok((bridge, port, commands, output, plant))
+            Ok((bridge, port, ports(shell)?))
         },
-        |shell, run, start, (bridge, port, commands, output, plant)| {
+        |shell, run, start, (bridge, port, ports)| {
             let bus = port.bus();
-            let outcome = relay_loop(
-                shell,
-                run,
-                start,
-                ROLE,
-                (&*commands, ProcessRole::Controller),
-                (&*output, "ESC feedback"),
-                plant,
-                |command| answer(bus, bridge, run, shell.input_timeout(), command),
-            );
+            let outcome = bridge_loop(shell, run, start, ports, |command| {
+                answer(bus, bridge, run, shell.input_timeout(), command)
+            });
             failsafe(bus, bridge);
             port.finish_log();
             let stats = bridge.stats();
