@@ -84,19 +84,23 @@ fail_tier() {
 
 echo "== build: cargo test --workspace --release --no-run"
 build_ok=1
+build_started=$SECONDS
 cargo test --workspace --release --no-run || build_ok=0
+summary+=("build: $([ "$build_ok" = 1 ] && echo ok || echo FAILED), $((SECONDS - build_started)) s")
 
 # The README's build (`cargo build --release --workspace`) must reuse what
 # the tests built: a dev-dependency that changes a shared crate's features
 # would make it compile the heavy tree (arrow, rerun) a second time.
 if [ "$build_ok" = 1 ]; then
     echo "== build: cargo build --release --workspace (must compile nothing)"
-    rebuilt=$(cargo build --release --workspace 2>&1 | tee /dev/stderr | grep -E '^ *Compiling ' || true)
+    cargo build --release --workspace >"$logs/rebuild.log" 2>&1
+    cat "$logs/rebuild.log" >&2
+    rebuilt=$(grep -E '^ *Compiling ' "$logs/rebuild.log" || true)
     if [ -n "$rebuilt" ]; then
         echo "error: \`cargo build --release --workspace\` compiled again what the tests built:" >&2
         echo "$rebuilt" >&2
         echo "a dev-dependency changes the features of a shared crate (compare \`cargo tree -e normal,build -f '{p} {f}'\` with \`-e normal,build,dev\`)" >&2
-        fail_tier build "the build and the test build differ"
+        fail_tier rebuild "the build and the test build differ"
     fi
 fi
 
