@@ -155,6 +155,14 @@ fn assert_static_first(rrd: &Path) {
     );
 }
 
+/// What a viewer received from `stream_sim`: every tick of the 2 s run,
+/// the blueprint, and the static scene ahead of the ticks.
+fn assert_streamed(rrd: &Path) {
+    assert_complete(&rows_per_entity(rrd), "", 2000, false);
+    assert_blueprint(rrd);
+    assert_static_first(rrd);
+}
+
 /// The recording carries a blueprint (the default layout), activated.
 fn assert_blueprint(rrd: &Path) {
     let output = Command::new(rerun_cli())
@@ -600,10 +608,8 @@ fn issue_5_connect_and_save_at_once_both_get_every_tick() {
         std::fs::read_to_string(dir.join("rig.stderr")).unwrap_or_default()
     );
     assert_complete(&rows_per_entity(&local), "", 2000, false);
-    assert_complete(&rows_per_entity(&received), "", 2000, false);
-    assert_blueprint(&received);
-    assert_static_first(&received);
     assert_static_first(&local);
+    assert_streamed(&received);
 }
 
 /// `rig sim … --rerun spawn` with `rerun` on PATH a wrapper that makes the
@@ -659,10 +665,7 @@ fn spawn_late_viewer(test: &str, delay_s: u32) -> PathBuf {
 
 #[test]
 fn issue_5_spawn_starts_a_viewer_and_streams_every_tick_to_it() {
-    let spawned = spawn_late_viewer("rerun-spawn", 0);
-    assert_complete(&rows_per_entity(&spawned), "", 2000, false);
-    assert_blueprint(&spawned);
-    assert_static_first(&spawned);
+    assert_streamed(&spawn_late_viewer("rerun-spawn", 0));
 }
 
 #[test]
@@ -674,10 +677,7 @@ fn issue_13_a_viewer_that_starts_late_still_gets_the_static_scene_and_every_tick
     // have connected when it is flushed (before the launcher waited for the
     // viewer, this run failed with "gRPC has been unable to connect for 5s"
     // and the viewer got nothing).
-    let spawned = spawn_late_viewer("rerun-spawn-late", 7);
-    assert_complete(&rows_per_entity(&spawned), "", 2000, false);
-    assert_blueprint(&spawned);
-    assert_static_first(&spawned);
+    assert_streamed(&spawn_late_viewer("rerun-spawn-late", 7));
 }
 
 /// An RGB screenshot.
