@@ -131,16 +131,21 @@ fn assert_complete(rows: &Rows, prefix: &str, ticks: u64, timing: bool) {
     }
 }
 
-/// The static line names of `/series` come before its first per-tick chunk
-/// in the recording: a viewer that got only the start of a stream (one
-/// stopped before it wrote its last messages) still names its lines.
-fn assert_static_first(rrd: &Path) {
+/// What `rerun rrd print` says of the recording: one line per chunk.
+fn rrd_print(rrd: &Path) -> String {
     let output = Command::new(rerun_cli())
         .args(["rrd", "print"])
         .arg(rrd)
         .output()
         .expect("run rerun rrd print");
-    let text = String::from_utf8_lossy(&output.stdout);
+    String::from_utf8_lossy(&output.stdout).into_owned()
+}
+
+/// The static line names of `/series` come before its first per-tick chunk
+/// in the recording: a viewer that got only the start of a stream (one
+/// stopped before it wrote its last messages) still names its lines.
+fn assert_static_first(rrd: &Path) {
+    let text = rrd_print(rrd);
     let series = format!(" - /{SERIES_ENTITY} - data columns: [");
     let chunks: Vec<&str> = text
         .lines()
@@ -165,12 +170,7 @@ fn assert_streamed(rrd: &Path) {
 
 /// The recording carries a blueprint (the default layout), activated.
 fn assert_blueprint(rrd: &Path) {
-    let output = Command::new(rerun_cli())
-        .args(["rrd", "print"])
-        .arg(rrd)
-        .output()
-        .expect("run rerun rrd print");
-    let text = String::from_utf8_lossy(&output.stdout);
+    let text = rrd_print(rrd);
     assert!(
         text.contains("make_active: true, make_default: true"),
         "no activated blueprint in {}",
