@@ -113,11 +113,13 @@ else
     fail_tier workspace "the workspace did not build"
 fi
 
-# The vcan tier: the test binary built on the host, run wherever vcan0
-# exists (in the VM it sees the host's files read-only).
-vcan_test=$(cargo test -p rig-tests --release --features vcan --test vcan --no-run \
-    --message-format=json 2>/dev/null |
-    "$QUADRIG_PYTHON" -c '
+# The vcan tier's test binary, built on the host (with `--features vcan`):
+# its path, or nothing if it did not build. It runs wherever vcan0 exists
+# (in the VM it sees the host's files read-only).
+vcan_test_binary() {
+    cargo test -p rig-tests --release --features vcan --test vcan --no-run \
+        --message-format=json 2>/dev/null |
+        "$QUADRIG_PYTHON" -c '
 import json, sys
 for line in sys.stdin:
     try:
@@ -127,7 +129,13 @@ for line in sys.stdin:
     if message.get("reason") == "compiler-artifact" and message["target"]["name"] == "vcan" \
             and message.get("executable"):
         print(message["executable"])
-')
+'
+}
+
+vcan_test=""
+if [ "$build_ok" = 1 ]; then
+    vcan_test=$(vcan_test_binary)
+fi
 if [ "$build_ok" != 1 ]; then
     fail_tier vcan "the rig binaries did not build"
 elif [ -z "$vcan_test" ] || [ ! -x "$vcan_test" ]; then
