@@ -310,7 +310,8 @@ impl ControllerConfig {
 
 /// What the controller knows about the airframe (its model, which may differ
 /// from the simulated plant).
-#[derive(Clone, Copy, Debug, PartialEq)]
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
 pub struct VehicleModel {
     pub mass_kg: f64,
     pub gravity_m_s2: f64,

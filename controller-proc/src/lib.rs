@@ -27,6 +27,22 @@ use mixer::{Mixer, MixerOutput};
 use pid::{Pid, PidGains};
 use position::{AttitudeTarget, PositionController};
 
+/// Everything the controller is built from, as the launcher resolved it
+/// from the scenario (`controller-proc` receives exactly this).
+#[derive(Clone, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct ControllerSetup {
+    /// Attitude law and tuning.
+    pub controller: ControllerConfig,
+    /// What the vehicle should do.
+    pub reference: ReferenceConfig,
+    /// The airframe as the controller models it (true values unless the
+    /// scenario sets a model mismatch).
+    pub model: VehicleModel,
+    /// The plant's state at tick 0, which the controller starts from.
+    pub initial_state: VehicleState,
+}
+
 /// Contact time after the landing descent after which the motors stop, s.
 const LANDED_CONFIRM_S: f64 = 0.2;
 
@@ -106,6 +122,17 @@ pub struct FlightController {
 }
 
 impl FlightController {
+    /// The controller of a resolved setup, on the rig's 1 ms tick.
+    pub fn from_setup(setup: &ControllerSetup) -> Self {
+        Self::new(
+            &setup.controller,
+            &setup.reference,
+            &setup.model,
+            &setup.initial_state,
+            rig_msgs::TICK_PERIOD_S,
+        )
+    }
+
     /// Builds the controller. `config` must have been validated with
     /// [`ControllerConfig::validate`] and `reference` with its own check.
     pub fn new(

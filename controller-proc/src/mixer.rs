@@ -24,16 +24,12 @@
 //! integrators.
 
 use rig_msgs::MOTOR_COUNT;
+use rig_msgs::geometry::TORQUE_SIGN;
 
 use crate::config::VehicleModel;
 
 /// Sign of τx, τy, τz in each rotor's force (see the module table).
-const ALLOCATION_SIGN: [[f64; 3]; MOTOR_COUNT] = [
-    [-1.0, -1.0, -1.0],
-    [1.0, 1.0, -1.0],
-    [1.0, -1.0, 1.0],
-    [-1.0, 1.0, 1.0],
-];
+const ALLOCATION_SIGN: [[f64; 3]; MOTOR_COUNT] = TORQUE_SIGN;
 
 /// Result of one mixing step.
 #[derive(Clone, Copy, Debug, Default, PartialEq)]

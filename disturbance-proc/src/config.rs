@@ -606,6 +606,15 @@ pub struct DeckConfig {
 }
 
 impl DisturbanceConfig {
+    /// The earliest event or gust start, s (what recovery is measured from
+    /// by default); `None` without events and gusts. The same value as
+    /// [`crate::DisturbanceModel::onset_s`] of the model built from this.
+    pub fn onset_s(&self) -> Option<f64> {
+        let event_starts = self.events.iter().map(EventConfig::start_s);
+        let gust_starts = self.gusts.iter().map(|gust| gust.start_s);
+        event_starts.chain(gust_starts).reduce(f64::min)
+    }
+
     /// Checks every field and returns the first invalid one, with a dotted
     /// path rooted at `disturbance`. `dt_s` is the tick period, needed for
     /// the Nyquist limits and the Dryden stability condition; it must be in

@@ -31,6 +31,8 @@
 
 use nalgebra::Vector3;
 
+use rig_msgs::DeckState;
+
 use crate::config::{DeckConfig, SeaState};
 use crate::noise::{SourceKind, stream_rng, unit_interval};
 use rand_core::RngCore;
@@ -73,72 +75,6 @@ impl SeaState {
             roll_amplitude_rad: roll_amplitude_deg.to_radians(),
             pitch_amplitude_rad: pitch_amplitude_deg.to_radians(),
         }
-    }
-}
-
-/// The deck at one instant.
-#[derive(Clone, Copy, Debug, Default, PartialEq)]
-pub struct DeckState {
-    /// Deck centre (touchdown point) in the world frame, m; mean position
-    /// plus heave along world Z.
-    pub position_world_m: Vector3<f64>,
-    /// Velocity of the deck centre in the world frame, m/s (vertical only:
-    /// no forward speed).
-    pub velocity_world_m_s: Vector3<f64>,
-    /// Deck roll (rotation about world X), rad.
-    pub roll_rad: f64,
-    /// Deck pitch (rotation about world Y), rad.
-    pub pitch_rad: f64,
-    /// Time derivative of `roll_rad`, rad/s.
-    pub roll_rate_rad_s: f64,
-    /// Time derivative of `pitch_rad`, rad/s.
-    pub pitch_rate_rad_s: f64,
-}
-
-impl DeckState {
-    /// Unit normal of the deck plane in the world frame: the deck's +Z axis
-    /// under R = R_y(pitch)·R_x(roll) (ZYX with zero yaw),
-    /// n = (sin θ·cos φ, −sin φ, cos θ·cos φ).
-    pub fn normal_world(&self) -> Vector3<f64> {
-        let (sin_roll, cos_roll) = self.roll_rad.sin_cos();
-        let (sin_pitch, cos_pitch) = self.pitch_rad.sin_cos();
-        Vector3::new(sin_pitch * cos_roll, -sin_roll, cos_pitch * cos_roll)
-    }
-
-    /// Height (world z, m) of the deck plane at world (`x_m`, `y_m`): the
-    /// plane through the deck centre with normal [`Self::normal_world`],
-    /// z = z_c − tan θ·Δx + (tan φ / cos θ)·Δy with Δ measured from the
-    /// centre. Exact for any |roll|, |pitch| < 90°.
-    pub fn height_at_m(&self, x_m: f64, y_m: f64) -> f64 {
-        let forward_offset_m = x_m - self.position_world_m.x;
-        let left_offset_m = y_m - self.position_world_m.y;
-        let normal = self.normal_world();
-        self.position_world_m.z
-            - (normal.x * forward_offset_m + normal.y * left_offset_m) / normal.z
-    }
-
-    /// Vertical velocity, m/s, of the deck surface under the fixed world
-    /// point (`x_m`, `y_m`): the exact time derivative of
-    /// [`Self::height_at_m`] at fixed (x, y), i.e. heave rate
-    /// − sec²θ·θ̇·Δx + (sec²φ·secθ·φ̇ + tanφ·secθ·tanθ·θ̇)·Δy. For small
-    /// angles this is the familiar ż_c − θ̇·Δx + φ̇·Δy (heave rate plus
-    /// angular rate × lever arm). It is the rate at which the surface rises
-    /// under a vehicle hovering over that point, which is what a touchdown
-    /// velocity is measured against.
-    pub fn vertical_velocity_at_m_s(&self, x_m: f64, y_m: f64) -> f64 {
-        let forward_offset_m = x_m - self.position_world_m.x;
-        let left_offset_m = y_m - self.position_world_m.y;
-        let (sin_roll, cos_roll) = self.roll_rad.sin_cos();
-        let (sin_pitch, cos_pitch) = self.pitch_rad.sin_cos();
-        let tan_roll = sin_roll / cos_roll;
-        let tan_pitch = sin_pitch / cos_pitch;
-        let sec_roll = 1.0 / cos_roll;
-        let sec_pitch = 1.0 / cos_pitch;
-        let forward_slope_rate = sec_pitch * sec_pitch * self.pitch_rate_rad_s;
-        let left_slope_rate = sec_roll * sec_roll * sec_pitch * self.roll_rate_rad_s
-            + tan_roll * sec_pitch * tan_pitch * self.pitch_rate_rad_s;
-        self.velocity_world_m_s.z - forward_slope_rate * forward_offset_m
-            + left_slope_rate * left_offset_m
     }
 }
 
@@ -253,20 +189,6 @@ mod tests {
             );
             assert!((point - centre).dot(&state.normal_world()).abs() < 1e-12);
         }
-    }
-
-    #[test]
-    fn deck_tilts_as_documented() {
-        let tilted = |roll_rad, pitch_rad| DeckState {
-            roll_rad,
-            pitch_rad,
-            ..DeckState::default()
-        };
-        // Positive roll lifts the left (+Y) edge; positive pitch lowers the bow (+X).
-        assert!(tilted(0.1, 0.0).height_at_m(0.0, 1.0) > 0.0);
-        assert!(tilted(0.0, 0.1).height_at_m(1.0, 0.0) < 0.0);
-        assert!((tilted(0.0, 0.1).height_at_m(1.0, 0.0) + 0.1_f64.tan()).abs() < 1e-15);
-        assert_eq!(tilted(0.0, 0.0).normal_world(), Vector3::z());
     }
 
     #[test]

@@ -31,10 +31,10 @@ mod noise;
 mod turbulence;
 
 pub use config::*;
-pub use deck::{DeckState, HEAVE_PERIOD_S, PITCH_PERIOD_S, ROLL_PERIOD_S, SeaStateMotion};
+pub use deck::{HEAVE_PERIOD_S, PITCH_PERIOD_S, ROLL_PERIOD_S, SeaStateMotion};
 
 use nalgebra::Vector3;
-use rig_msgs::InvalidField;
+use rig_msgs::{DeckState, InvalidField};
 
 use crate::deck::DeckMotion;
 use crate::events::{ChannelSums, Event};
@@ -66,6 +66,17 @@ pub struct DisturbanceSample {
     pub deck: Option<DeckState>,
 }
 
+/// Everything the disturbance model is built from, as the launcher
+/// resolved it from the scenario (`disturbance-proc` receives exactly this).
+#[derive(Clone, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct DisturbanceSetup {
+    /// The scenario's `[disturbance]` section.
+    pub disturbance: DisturbanceConfig,
+    /// The scenario seed (every random source derives from it).
+    pub seed: u64,
+}
+
 /// All configured disturbance generators with their running state.
 #[derive(Clone, Debug)]
 pub struct DisturbanceModel {
@@ -86,6 +97,11 @@ impl DisturbanceModel {
     /// the `noise` module: event i uses index i of `disturbance.events`,
     /// turbulence uses one stream per axis, the deck one stream for its
     /// phases.
+    /// The model of a resolved setup, on the rig's 1 ms tick.
+    pub fn from_setup(setup: &DisturbanceSetup) -> Result<Self, InvalidField> {
+        Self::new(&setup.disturbance, setup.seed, rig_msgs::TICK_PERIOD_S)
+    }
+
     pub fn new(config: &DisturbanceConfig, seed: u64, dt_s: f64) -> Result<Self, InvalidField> {
         config.validate(dt_s)?;
         Ok(Self {

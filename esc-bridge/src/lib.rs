@@ -11,12 +11,14 @@
 //!   esc.Status → [`rig_msgs::EscFeedback`]).
 //! - [`emulator`]: `esc-sim`'s core, N emulated DroneCAN ESC nodes.
 //! - [`busload`]: bit times per frame and bus load of a frame log.
+//! - [`setup`]: the resolved configuration the `esc-bridge` process gets.
 
 pub mod bridge;
 pub mod busload;
 pub mod dronecan;
 pub mod emulator;
 pub mod link;
+pub mod setup;
 pub mod sim;
 pub mod socketcan_bus;
 

@@ -34,7 +34,8 @@ pub fn raw_to_speed(raw: i16, min_speed_rad_s: f64, max_speed_rad_s: f64) -> f64
 }
 
 /// Motor limits and dynamics of the simulated ESC bank.
-#[derive(Clone, Copy, Debug, PartialEq)]
+#[derive(Clone, Copy, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
+#[serde(deny_unknown_fields)]
 pub struct MotorParams {
     pub min_speed_rad_s: f64,
     pub max_speed_rad_s: f64,
@@ -130,6 +131,15 @@ impl SimEscBank {
         Self {
             motors: [Motor::new(params, initial_speed_rad_s, dt_s); MOTOR_COUNT],
         }
+    }
+
+    /// The bank of a resolved setup, on the rig's 1 ms tick.
+    pub fn from_setup(setup: &crate::setup::EscSetup) -> Self {
+        Self::new(
+            setup.motor,
+            setup.initial_speed_rad_s,
+            rig_msgs::TICK_PERIOD_S,
+        )
     }
 
     /// Current rotor speeds (end of the last step), rad/s.

@@ -24,6 +24,7 @@
 
 use nalgebra::{Quaternion, UnitQuaternion, Vector3};
 use rig_msgs::MOTOR_COUNT;
+use rig_msgs::geometry::{ROTOR_POSITION_SIGN, SPIN_DIRECTION};
 
 use crate::params::VehicleParams;
 
@@ -128,15 +129,6 @@ pub struct RigidBodyModel {
     yaw_moment_arm_m: f64,
     rotor_inertia_kg_m2: f64,
 }
-
-/// Spin direction per motor: +1 counter-clockwise seen from above (angular
-/// velocity along body +z), −1 clockwise. Motors 1 and 2 are CCW.
-pub const SPIN_DIRECTION: [f64; MOTOR_COUNT] = [1.0, 1.0, -1.0, -1.0];
-
-/// Rotor position signs (x, y) in the body frame, multiplied by the rotor
-/// offset d: motor 1 front-right, 2 rear-left, 3 front-left, 4 rear-right.
-pub const ROTOR_POSITION_SIGN: [(f64, f64); MOTOR_COUNT] =
-    [(1.0, -1.0), (-1.0, 1.0), (1.0, 1.0), (-1.0, -1.0)];
 
 impl RigidBodyModel {
     pub fn new(params: &VehicleParams) -> Self {

@@ -23,7 +23,7 @@ use rig_msgs::{ContactState, InvalidField, MOTOR_COUNT, VehicleState};
 use serde::{Deserialize, Serialize};
 
 pub use dynamics::{ForceInputs, RigidBodyModel, RigidBodyState, quaternion_to_euler_rpy};
-pub use node::{PlantNode, StaleInput};
+pub use node::{PlantNode, PlantSetup, StaleInput};
 pub use params::{RotorParams, VehicleParams};
 pub use sensors::{SensorModel, SensorParams};
 

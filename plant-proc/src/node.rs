@@ -9,15 +9,17 @@
 //! state k+1, so the controller sees the deck one tick late, the way a deck
 //! motion link would deliver it, while the chain stays strictly ordered.
 
-use disturbance_proc::DeckState;
 use nalgebra::Vector3;
-use rig_msgs::{DeckObservation, Disturbance, EscFeedback, PlantState, Stamp, TICK_PERIOD_S};
+use rig_msgs::{
+    DeckObservation, DeckState, Disturbance, EscFeedback, PlantState, Stamp, TICK_PERIOD_S,
+};
 
 use crate::{
     ForceInputs, InitialState, Quadrotor, SensorModel, SensorParams, StepInputs, SurfaceSample,
     VehicleParams,
 };
 use rig_msgs::InvalidField;
+use serde::{Deserialize, Serialize};
 
 /// An input whose stamp does not belong to the tick being integrated.
 #[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
@@ -26,6 +28,23 @@ pub struct StaleInput {
     pub input: &'static str,
     pub expected: u64,
     pub received: u64,
+}
+
+/// Everything the plant node is built from, as the launcher resolved it
+/// from the scenario (`plant-proc` receives exactly this).
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct PlantSetup {
+    /// The airframe, rotors and aerodynamics.
+    pub vehicle: VehicleParams,
+    /// State at tick 0.
+    pub initial: InitialState,
+    /// The sensor model (off by default).
+    pub sensors: SensorParams,
+    /// The scenario seed (the sensor noise streams derive from it).
+    pub seed: u64,
+    /// RK4 substeps per 1 ms tick, 1..=100.
+    pub plant_substeps: u32,
 }
 
 /// Quadrotor, sensors and the deck relay.
@@ -52,6 +71,17 @@ impl PlantNode {
             tick: 0,
             relayed_deck: DeckObservation::default(),
         })
+    }
+
+    /// The node of a resolved setup.
+    pub fn from_setup(setup: &PlantSetup) -> Result<Self, InvalidField> {
+        Self::new(
+            &setup.vehicle,
+            &setup.initial,
+            &setup.sensors,
+            setup.seed,
+            setup.plant_substeps,
+        )
     }
 
     pub fn tick(&self) -> u64 {

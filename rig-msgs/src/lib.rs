@@ -13,9 +13,12 @@
 
 pub mod config;
 pub mod control;
+pub mod deck;
+pub mod geometry;
 pub mod msgs;
 pub mod noise;
 
 pub use config::InvalidField;
 pub use control::*;
+pub use deck::DeckState;
 pub use msgs::*;

@@ -89,6 +89,11 @@ pub struct TickTiming {
 /// Rigid-body state of the vehicle.
 #[repr(C)]
 #[derive(Clone, Copy, Debug, Default, PartialEq, ZeroCopySend)]
+#[cfg_attr(
+    feature = "serde",
+    derive(serde::Serialize, serde::Deserialize),
+    serde(deny_unknown_fields)
+)]
 pub struct VehicleState {
     /// Centre of gravity, world frame, m.
     pub position_world_m: [f64; 3],

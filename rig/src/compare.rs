@@ -16,7 +16,7 @@ use crate::metrics::{AttitudeAxisMetrics, RunMetrics};
 use crate::plot::{Series, comparison_figure};
 use crate::rerun_log::{Delivery, RecorderError, RerunRecorder, RerunSession};
 use crate::run::{RunError, RunOptions, RunResult, run};
-use crate::scenario::{AttitudeAxis, Scenario};
+use rig_scenario::{AttitudeAxis, Scenario};
 
 /// Why a comparison failed.
 #[derive(Debug, thiserror::Error)]

@@ -46,14 +46,16 @@ use rig_msgs::{
 use serde::Serialize;
 
 use crate::metrics::{MetricsAccumulator, RunMetrics};
-use crate::process::{CanArgs, ResolveError, ResolvedRun, RunArgs};
 use crate::rerun_log::{RecordSummary, RecorderError, RerunRecorder};
-use crate::sim::{TickRecord, build_disturbance};
+use crate::resolve::{CanArgs, ResolveError, ResolvedRun, RunArgs};
+use crate::sim::TickRecord;
 use crate::telemetry::TelemetryWriter;
+use esc_bridge::setup::CanSetup;
+use rig_ipc::handover::{Handover, HandoverError, RunPlan};
 
 /// How long the four processes (and `esc-sim`) get by default to connect
 /// and report ready (`rig run --ready-timeout-s`). It must stay below the
-/// processes' own wait for the start ([`crate::process::START_TIMEOUT`]).
+/// processes' own wait for the start ([`rig_ipc::shell::START_TIMEOUT`]).
 pub const READY_TIMEOUT: Duration = Duration::from_secs(10);
 
 /// Realtime: tick 0 is released this long after the start message, so every
@@ -143,6 +145,12 @@ pub enum LaunchError {
     },
     #[error("the scenario cannot be built: {0}")]
     Build(#[from] rig_msgs::InvalidField),
+    #[error("cannot hand {process} its run: {source}")]
+    Handover {
+        process: &'static str,
+        #[source]
+        source: HandoverError,
+    },
 }
 
 impl LaunchError {
@@ -150,7 +158,7 @@ impl LaunchError {
     pub fn exit_code(&self) -> u8 {
         match self {
             Self::Resolve(_) | Self::Build(_) | Self::RealEscs(_) => 2,
-            Self::Output { .. } => 3,
+            Self::Output { .. } | Self::Handover { .. } => 3,
             Self::Interrupted { .. } => 130,
             _ => 4,
         }
@@ -519,11 +527,11 @@ fn start_emulator(
         "--can".to_string(),
         interface.to_string(),
         "--mode".to_string(),
-        run.mode.name().to_string(),
+        run.plan.mode.name().to_string(),
         "--status-rate-hz".to_string(),
         can.status_rate_hz.to_string(),
         "--period-us".to_string(),
-        (run.period_ns / 1000).to_string(),
+        (run.plan.period_ns / 1000).to_string(),
     ];
     let child = spawn_child("esc-sim", &sibling_binary("esc-sim"), &args_out, &log)?;
     let mut emulator = Emulator {
@@ -612,13 +620,13 @@ pub fn launch(options: LaunchOptions<'_>) -> Result<RunOutcome, LaunchError> {
         // for telemetry of motors that never waited for the simulation, and
         // a slowed run would stretch the bridge's NodeStatus (1 s) and
         // arming (0.1 s) periods past what real nodes accept.
-        match run.mode {
+        match run.plan.mode {
             RunMode::Lockstep => {
                 return Err(LaunchError::RealEscs(
                     "needs --mode realtime: real motors run on their own clock, not in lockstep with the simulation",
                 ));
             }
-            RunMode::Realtime if run.period_ns != rig_msgs::TICK_PERIOD_NS => {
+            RunMode::Realtime if run.plan.period_ns != rig_msgs::TICK_PERIOD_NS => {
                 return Err(LaunchError::RealEscs(
                     "needs --period-us 1000: real ESCs run in real time, and expect NodeStatus every second and arming every 0.1 s",
                 ));
@@ -626,14 +634,14 @@ pub fn launch(options: LaunchOptions<'_>) -> Result<RunOutcome, LaunchError> {
             RunMode::Realtime => {}
         }
     }
-    let config = ipc::rig_config(&run.rig_id)?;
+    let config = ipc::rig_config(&run.plan.rig_id)?;
     // Held until this function returns, after every child is reaped.
-    let _rig_lock = lock_rig(&run.rig_id)?;
+    let _rig_lock = lock_rig(&run.plan.rig_id)?;
     let cleaned = ipc::cleanup_dead_nodes(&config)?;
     if cleaned > 0 {
         eprintln!(
             "rig: removed {cleaned} dead iceoryx2 node(s) left by an earlier run of rig id `{}`",
-            run.rig_id
+            run.plan.rig_id
         );
     }
     let mut alive = 0;
@@ -649,9 +657,9 @@ pub fn launch(options: LaunchOptions<'_>) -> Result<RunOutcome, LaunchError> {
     })?;
     if alive > 0 {
         return Err(LaunchError::RigInUse {
-            rig_id: run.rig_id.clone(),
+            rig_id: run.plan.rig_id.clone(),
             alive,
-            prefix: ipc::rig_prefix(&run.rig_id),
+            prefix: ipc::rig_prefix(&run.plan.rig_id),
         });
     }
 
@@ -659,7 +667,7 @@ pub fn launch(options: LaunchOptions<'_>) -> Result<RunOutcome, LaunchError> {
     let logs_dir = options.out_dir.join("logs");
     std::fs::create_dir_all(&logs_dir).map_err(output_error(&logs_dir))?;
 
-    let node = RigNode::new(&run.rig_id, ProcessRole::Launcher)?;
+    let node = RigNode::new(&run.plan.rig_id, ProcessRole::Launcher)?;
     let mut recorder = Recorder::new(&node)?;
     let health = node.subscriber::<Health>(services::HEALTH, SUBSCRIBER_BUFFER)?;
     let control = node.publisher::<RunControl>(services::RUN_CONTROL)?;
@@ -686,11 +694,8 @@ pub fn launch(options: LaunchOptions<'_>) -> Result<RunOutcome, LaunchError> {
     };
     let mut processes = Vec::with_capacity(4);
     for role in ProcessRole::PROCESSES {
-        let extra = match (&can, role) {
-            (Some(can), ProcessRole::EscBridge) => can.can.to_child_args(),
-            _ => Vec::new(),
-        };
-        match spawn(role, options.args, &extra, &logs_dir) {
+        let can_setup = can.as_ref().and_then(|can| can.can.to_setup());
+        match spawn(role, &run, can_setup, &logs_dir) {
             Ok(process) => processes.push(process),
             Err(error) => {
                 stop_and_reap(&control, &wakers, &mut processes, 0);
@@ -778,15 +783,34 @@ fn surface_warnings(processes: &[Process]) {
     }
 }
 
+/// Writes `role`'s handover next to its log and starts it on it.
 fn spawn(
     role: ProcessRole,
-    args: &RunArgs,
-    extra: &[String],
+    run: &ResolvedRun,
+    can: Option<CanSetup>,
     logs_dir: &Path,
 ) -> Result<Process, LaunchError> {
     let log = logs_dir.join(format!("{}.log", role.name()));
-    let mut child_args = args.to_child_args(role);
-    child_args.extend_from_slice(extra);
+    let handover_path = logs_dir.join(format!("{}.run.toml", role.name()));
+    let plan = run.plan_for(role);
+    let scenario = &run.scenario;
+    let written = match role {
+        ProcessRole::Plant => write_handover(&handover_path, plan, scenario.plant_setup()),
+        ProcessRole::Disturbance => {
+            write_handover(&handover_path, plan, scenario.disturbance_setup())
+        }
+        ProcessRole::Controller => {
+            write_handover(&handover_path, plan, scenario.controller_setup()?)
+        }
+        ProcessRole::EscBridge | ProcessRole::Launcher => {
+            write_handover(&handover_path, plan, scenario.esc_setup(can))
+        }
+    };
+    written.map_err(|source| LaunchError::Handover {
+        process: role.name(),
+        source,
+    })?;
+    let child_args = ["--run".to_string(), handover_path.display().to_string()];
     let child = spawn_child(role.name(), &binary_path(role), &child_args, &log)?;
     Ok(Process {
         role,
@@ -795,6 +819,14 @@ fn spawn(
         health: None,
         log,
     })
+}
+
+fn write_handover<C: Serialize + serde::de::DeserializeOwned>(
+    path: &Path,
+    run: RunPlan,
+    process: C,
+) -> Result<(), HandoverError> {
+    Handover { run, process }.write(path)
 }
 
 /// Starts a child in its own process group (a Ctrl-C reaches only the
@@ -932,12 +964,12 @@ fn supervise(
         }
         for process in processes.iter_mut() {
             if let Some(report) = process.health
-                && report.config_hash != run.config_hash
+                && report.config_hash != run.plan.config_hash
             {
                 return Err(LaunchError::ConfigMismatch {
                     process: process.role.name(),
                     theirs: report.config_hash,
-                    ours: run.config_hash,
+                    ours: run.plan.config_hash,
                 });
             }
             if process.exit.is_some() {
@@ -973,7 +1005,7 @@ fn supervise(
     }
 
     // 2. Start.
-    let start_monotonic_ns = match run.mode {
+    let start_monotonic_ns = match run.plan.mode {
         RunMode::Lockstep => 0,
         RunMode::Realtime => monotonic_now_ns() + REALTIME_START_DELAY.as_nanos() as u64,
     };
@@ -984,8 +1016,8 @@ fn supervise(
         RunControl {
             stamp: Stamp::new(0, 0),
             command: RunCommand::Start as u32,
-            mode: run.mode as u32,
-            config_hash: run.config_hash,
+            mode: run.plan.mode as u32,
+            config_hash: run.plan.config_hash,
             ticks,
             start_monotonic_ns,
         },
@@ -1002,21 +1034,21 @@ fn supervise(
     } else {
         None
     };
-    let onset = build_disturbance(&run.scenario)?.onset_s();
+    let onset = run.scenario.disturbance.onset_s();
     let mut metrics =
         MetricsAccumulator::new(&run.scenario, run.scenario.controller.kind.name(), onset);
     let mut complete = Vec::with_capacity(2 * SUBSCRIBER_BUFFER);
     let mut last_link: Option<rig_msgs::EscLinkStats> = None;
     let mut last_published_progress: Option<u64> = None;
-    let stall_timeout = run.input_timeout + Duration::from_millis(500);
+    let stall_timeout = run.plan.input_timeout() + Duration::from_millis(500);
     let mut last_advance = Instant::now();
     let mut last_recorded = 0;
     let mut wall_s: Option<f64> = None;
     let mut all_recorded_at: Option<Instant> = None;
-    let done_timeout = run.input_timeout + Duration::from_secs(1);
+    let done_timeout = run.plan.input_timeout() + Duration::from_secs(1);
     loop {
         complete.clear();
-        recorder.collect(run.mode, &mut complete)?;
+        recorder.collect(run.plan.mode, &mut complete)?;
         for record in &complete {
             if let Some(telemetry) = telemetry.as_mut() {
                 telemetry
@@ -1133,12 +1165,12 @@ fn supervise(
     let metrics_path = options.out_dir.join("metrics.json");
     write_json(&metrics_path, &metrics)?;
     let timing = RunTiming {
-        mode: run.mode.name(),
+        mode: run.plan.mode.name(),
         ticks,
         wall_s,
         ticks_per_s: ticks as f64 / wall_s.max(1e-9),
         real_time_factor: ticks as f64 * rig_msgs::TICK_PERIOD_S / wall_s.max(1e-9),
-        period_us: (run.mode == RunMode::Realtime).then_some(run.period_ns / 1000),
+        period_us: (run.plan.mode == RunMode::Realtime).then_some(run.plan.period_ns / 1000),
         recorder_dropped_ticks: recorder.dropped_ticks,
         rerun,
         processes: processes

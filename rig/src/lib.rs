@@ -7,15 +7,14 @@ pub mod direct_file;
 pub mod launch;
 pub mod metrics;
 pub mod plot;
-pub mod process;
 pub mod rerun_log;
+pub mod resolve;
 pub mod rrd_sink;
 pub mod run;
-pub mod scenario;
 pub mod sim;
 pub mod telemetry;
 
-pub use scenario::Scenario;
+pub use rig_scenario::Scenario;
 pub use sim::{Simulation, TickRecord};
 
 /// An error and its causes as one line, `outer: cause: …`, leaving out a

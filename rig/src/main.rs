@@ -14,10 +14,10 @@ use indicatif::{ProgressBar, ProgressStyle};
 use rig::compare::{self, CompareError, Comparison};
 use rig::launch::{CanLaunch, LaunchOptions, launch};
 use rig::metrics::RunMetrics;
-use rig::process::{CanArgs, RunArgs};
 use rig::rerun_log::{Delivery, RerunRecorder, RerunSession, RerunSink};
+use rig::resolve::{CanArgs, RunArgs};
 use rig::run::{RunError, RunOptions, run};
-use rig::scenario::{ControllerChoice, Scenario};
+use rig_scenario::{ControllerChoice, Scenario};
 
 #[derive(Parser)]
 #[command(
@@ -285,7 +285,7 @@ fn sim(
         scenario.scenario.duration_s = duration_s;
         scenario
             .validate()
-            .map_err(|source| rig::scenario::ScenarioError::Invalid {
+            .map_err(|source| rig_scenario::ScenarioError::Invalid {
                 path: path.to_path_buf(),
                 source,
             })
@@ -378,7 +378,7 @@ mod bench {
 
     use clap::Parser;
     use rig::launch::{LaunchOptions, RunTiming, launch};
-    use rig::process::RunArgs;
+    use rig::resolve::RunArgs;
     use rig::sim::Simulation;
     use serde::Serialize;
 
@@ -775,7 +775,7 @@ mod bench {
                     if spin_us == 0 {
                         0
                     } else {
-                        rig::process::PLANT_TIMER_MARGIN.as_nanos() as u64
+                        rig_ipc::shell::PLANT_TIMER_MARGIN.as_nanos() as u64
                     },
                 )
                 .map(|baseline| (baseline, warnings))
@@ -975,8 +975,8 @@ fn run_rig(
 ) -> Result<(), Failure> {
     let scenario = load(&args.scenario, args.seed)?;
     let (mode, delivery) = match args.mode {
-        rig::process::ModeArg::Lockstep => ("lockstep", Delivery::Backpressure),
-        rig::process::ModeArg::Realtime => ("realtime", Delivery::DropWhenFull),
+        rig::resolve::ModeArg::Lockstep => ("lockstep", Delivery::Backpressure),
+        rig::resolve::ModeArg::Realtime => ("realtime", Delivery::DropWhenFull),
     };
     let session = open_session(
         &format!("{}-run-{mode}", scenario.scenario.name),

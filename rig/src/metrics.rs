@@ -20,8 +20,8 @@ use serde::Serialize;
 
 use rig_msgs::{TICK_PERIOD_S, tick_time_s};
 
-use crate::scenario::Scenario;
 use crate::sim::TickRecord;
+use rig_scenario::Scenario;
 
 /// Scores of one attitude axis.
 #[derive(Clone, Debug, Default, PartialEq, Serialize)]

@@ -52,11 +52,11 @@ use std::thread::JoinHandle;
 use std::time::{Duration, Instant};
 
 use plant_proc::VehicleParams;
-use plant_proc::dynamics::{ROTOR_POSITION_SIGN, SPIN_DIRECTION};
 use rerun::blueprint::{
     Blueprint, ContainerLike, Grid, Horizontal, Spatial3DView, Tabs, TimeSeriesView, Vertical,
     Visualizer, VisualizerComponentMapping, components::VisualizerInstructionId,
 };
+use rig_msgs::geometry::{ROTOR_POSITION_SIGN, SPIN_DIRECTION};
 
 use rerun::external::arrow::array::{
     Array as _, ArrayRef, FixedSizeBinaryArray, FixedSizeListArray, Float32Array, ListArray,

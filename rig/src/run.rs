@@ -9,9 +9,9 @@ use plant_proc::StaleInput;
 use rig_msgs::{InvalidField, tick_time_s};
 
 use crate::metrics::{MetricsAccumulator, RunMetrics};
-use crate::scenario::Scenario;
 use crate::sim::{Simulation, TickRecord};
 use crate::telemetry::TelemetryWriter;
+use rig_scenario::Scenario;
 
 /// Why a run failed.
 #[derive(Debug, thiserror::Error)]

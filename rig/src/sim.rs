@@ -13,11 +13,11 @@
 
 use controller_proc::{ControllerKind, FlightController};
 use disturbance_proc::DisturbanceModel;
-use esc_bridge::{MotorParams, SimEscBank};
+use esc_bridge::SimEscBank;
 use plant_proc::{PlantNode, StaleInput};
-use rig_msgs::{Disturbance, EscFeedback, InvalidField, MotorCommand, PlantState, TICK_PERIOD_S};
+use rig_msgs::{Disturbance, EscFeedback, InvalidField, MotorCommand, PlantState};
 
-use crate::scenario::Scenario;
+use rig_scenario::Scenario;
 
 /// Everything exchanged during one tick.
 #[derive(Clone, Copy, Debug, Default, PartialEq)]
@@ -38,53 +38,25 @@ pub struct Simulation {
     ticks: u64,
 }
 
-/// The plant node of a scenario (same construction in every mode).
+/// The plant node of a scenario, built from the same setup `plant-proc`
+/// receives.
 pub fn build_plant(scenario: &Scenario) -> Result<PlantNode, InvalidField> {
-    PlantNode::new(
-        &scenario.vehicle,
-        &scenario.initial,
-        &scenario.sensors,
-        scenario.scenario.seed,
-        scenario.simulation.plant_substeps,
-    )
+    PlantNode::from_setup(&scenario.plant_setup())
 }
 
 /// The disturbance node of a scenario.
 pub fn build_disturbance(scenario: &Scenario) -> Result<DisturbanceModel, InvalidField> {
-    DisturbanceModel::new(&scenario.disturbance, scenario.scenario.seed, TICK_PERIOD_S)
+    DisturbanceModel::from_setup(&scenario.disturbance_setup())
 }
 
 /// The controller of a scenario, initialised on the plant's initial state.
 pub fn build_controller(scenario: &Scenario) -> Result<FlightController, InvalidField> {
-    let initial_state = build_plant(scenario)?.quadrotor().vehicle_state();
-    Ok(FlightController::new(
-        &scenario.controller,
-        &scenario.reference,
-        &scenario.controller_model(),
-        &initial_state,
-        TICK_PERIOD_S,
-    ))
-}
-
-/// The motor model of a scenario's ESCs and their initial speed (hover,
-/// matching the plant's initial specific force). The simulated bank and
-/// the CAN ESC emulator use exactly this.
-pub fn esc_motor(scenario: &Scenario) -> (MotorParams, f64) {
-    let rotor = &scenario.vehicle.rotor;
-    (
-        MotorParams {
-            min_speed_rad_s: rotor.min_speed_rad_s,
-            max_speed_rad_s: rotor.max_speed_rad_s,
-            time_constant_s: rotor.time_constant_s,
-        },
-        scenario.vehicle.hover_speed_rad_s(),
-    )
+    Ok(FlightController::from_setup(&scenario.controller_setup()?))
 }
 
 /// The simulated ESC bank of a scenario.
 pub fn build_esc(scenario: &Scenario) -> SimEscBank {
-    let (params, initial_speed_rad_s) = esc_motor(scenario);
-    SimEscBank::new(params, initial_speed_rad_s, TICK_PERIOD_S)
+    SimEscBank::from_setup(&scenario.esc_setup(None))
 }
 
 impl Simulation {

@@ -114,7 +114,8 @@ pub fn remove_rig_files(rig_id: &str) {
 }
 
 /// PIDs of running processes whose command line starts with the rig binary
-/// `binary` (e.g. `controller-proc`) and contains `--rig-id <rig_id>`.
+/// `binary` (e.g. `controller-proc`) and whose handover (`--run FILE`)
+/// belongs to rig `rig_id`.
 pub fn pids_of(binary: &str, rig_id: &str) -> Vec<i32> {
     let mut pids = Vec::new();
     let Ok(entries) = std::fs::read_dir("/proc") else {
@@ -134,9 +135,14 @@ pub fn pids_of(binary: &str, rig_id: &str) -> Vec<i32> {
         let is_binary = args
             .first()
             .is_some_and(|program| program.ends_with(&format!("/{binary}")));
-        let has_id = args
-            .windows(2)
-            .any(|pair| pair[0] == "--rig-id" && pair[1] == rig_id);
+        let has_id = args.windows(2).any(|pair| {
+            pair[0] == "--run"
+                && std::fs::read_to_string(&pair[1]).is_ok_and(|handover| {
+                    handover
+                        .lines()
+                        .any(|line| line == format!("rig_id = \"{rig_id}\""))
+                })
+        });
         if is_binary && has_id {
             pids.push(pid);
         }

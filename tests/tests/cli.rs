@@ -289,3 +289,60 @@ fn real_escs_in_lockstep_or_slowed_are_refused() {
         "--no-esc-sim (real ESCs) needs --period-us 1000",
     );
 }
+
+/// A process binary started by hand gets one clear line for a missing,
+/// unreadable or foreign handover (another process's file), exit 2, and no
+/// panic; `rig run` writes a handover per process that it accepts.
+#[test]
+fn a_process_refuses_a_handover_that_is_not_its_own() {
+    let dir = scratch_dir("handover");
+    let out = dir.join("run");
+    let scenario = scenario_path("hover-pulse");
+    let rig_id = format!("handover_{}", std::process::id());
+    let output = rig_tests::rig_run(&scenario, &out, &rig_id, &["--duration-s", "1.5"]);
+    assert!(
+        output.status.success(),
+        "{}",
+        String::from_utf8_lossy(&output.stderr)
+    );
+    let process = |name: &str, args: &[&str]| {
+        std::process::Command::new(rig_tests::rig_binary().with_file_name(name))
+            .args(args)
+            .output()
+            .expect("run a process binary")
+    };
+    let refused = |output: Output, expected: &str| {
+        let stderr = String::from_utf8_lossy(&output.stderr);
+        assert_eq!(output.status.code(), Some(2), "{stderr}");
+        assert!(!stderr.contains("panicked"), "{stderr}");
+        assert_eq!(stderr.lines().count(), 1, "{stderr}");
+        assert!(
+            stderr.starts_with(expected),
+            "`{expected}` is not the start of: {stderr}"
+        );
+    };
+    let plant_handover = out.join("logs/plant-proc.run.toml");
+    let plant_handover = plant_handover.to_str().unwrap();
+    refused(
+        process("controller-proc", &["--run", plant_handover]),
+        &format!(
+            "controller-proc: error: {plant_handover}: not a run description for this process: unknown field"
+        ),
+    );
+    let missing = dir.join("missing.toml");
+    refused(
+        process("disturbance-proc", &["--run", missing.to_str().unwrap()]),
+        &format!(
+            "disturbance-proc: error: cannot read {}: ",
+            missing.display()
+        ),
+    );
+    refused(
+        process("esc-bridge", &["scenarios/hover-pulse.toml"]),
+        "esc-bridge: error: unexpected argument 'scenarios/hover-pulse.toml' found",
+    );
+    let help = process("plant-proc", &["--help"]);
+    assert!(help.status.success());
+    assert!(String::from_utf8_lossy(&help.stdout).contains("--run <FILE>"));
+    let _ = std::fs::remove_dir_all(dir);
+}

@@ -651,10 +651,19 @@ fn a_rig_id_with_live_nodes_and_no_launcher_is_refused() {
     let rig_id = unique_rig_id("orphan");
     let dir = scratch_dir("orphan");
     let scenario = scenario_path("hover-pulse");
-    // A process of the rig running without its launcher (started by hand):
-    // no lock is held, but its iceoryx2 node is alive.
+    // A process of the rig running without its launcher (started by hand,
+    // on the handover an earlier run of this rig id wrote): no lock is
+    // held, but its iceoryx2 node is alive.
+    let earlier = run(
+        &scenario,
+        &dir.join("earlier"),
+        &rig_id,
+        &["--duration-s", "1.5"],
+    );
+    assert_success(&earlier);
+    let handover = dir.join("earlier/logs/plant-proc.run.toml");
     let mut orphan = Command::new(rig_binary().with_file_name("plant-proc"))
-        .args([scenario.to_str().unwrap(), "--rig-id", &rig_id])
+        .args(["--run", handover.to_str().unwrap()])
         .stdout(Stdio::null())
         .stderr(Stdio::null())
         .spawn()

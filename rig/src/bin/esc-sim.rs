@@ -28,11 +28,10 @@ use esc_bridge::dronecan::CanFrame;
 use esc_bridge::emulator::{EmulatorConfig, EscEmulator, Event};
 use esc_bridge::link::{CanBus, LinkError, LoggedBus};
 use esc_bridge::socketcan_bus::SocketCanBus;
-use rig::process::ModeArg;
-use rig::scenario::Scenario;
-use rig::sim::esc_motor;
+use rig::resolve::ModeArg;
 use rig_ipc::realtime::{self, Pacer};
 use rig_msgs::{TICK_PERIOD_NS, TICK_PERIOD_S};
+use rig_scenario::Scenario;
 
 #[derive(Parser)]
 #[command(
@@ -142,7 +141,7 @@ fn resolve(args: &Args) -> anyhow::Result<Resolved> {
             args.escs
         );
     }
-    let (motor, initial_speed_rad_s) = esc_motor(&scenario);
+    let (motor, initial_speed_rad_s) = scenario.esc_motor();
     let ms_to_ticks = |ms: u64| ms * 1_000_000 / TICK_PERIOD_NS;
     Ok(Resolved {
         emulator: EmulatorConfig {

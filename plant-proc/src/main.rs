@@ -13,17 +13,16 @@
 
 use std::time::{Duration, Instant};
 
-use clap::Parser;
 use iceoryx2::port::publisher::Publisher;
 use iceoryx2::port::subscriber::Subscriber;
-use plant_proc::PlantNode;
-use rig::process::{
-    PLANT_TIMER_MARGIN, ProcessError, ProcessTiming, ResolvedRun, RunArgs, Shell, run_process,
-};
-use rig::sim::build_plant;
+use plant_proc::{PlantNode, PlantSetup};
+use rig_ipc::handover::RunPlan;
 use rig_ipc::ipc::{self, CHAIN_BUFFER, RECORD_WINDOW_TICKS};
 use rig_ipc::ipc::{Transport, Waker};
+use rig_ipc::process::{ProcessError, run_process};
 use rig_ipc::realtime::{Pacer, monotonic_now_ns, spin_to_release};
+use rig_ipc::shell::{PLANT_TIMER_MARGIN, Shell};
+use rig_ipc::tick_timing::ProcessTiming;
 use rig_msgs::{
     Disturbance, EscFeedback, PlantState, ProcessRole, RecorderProgress, RunMode, Stamp, Stamped,
     TickTiming, services,
@@ -33,17 +32,6 @@ use rig_msgs::{RunControl, TimingReport};
 // Counts every allocation so the run reports its tick loop's (zero).
 #[global_allocator]
 static ALLOCATOR: rig_ipc::alloc::CountingAllocator = rig_ipc::alloc::CountingAllocator;
-
-#[derive(Parser)]
-#[command(
-    name = "plant-proc",
-    version,
-    about = "quadrig plant process (clock master)"
-)]
-struct Args {
-    #[command(flatten)]
-    run: RunArgs,
-}
 
 /// Latest sample of one input and when a fresh one last arrived.
 struct InputSlot<T> {
@@ -104,8 +92,7 @@ const REALTIME_MIN_INPUT_WAIT: Duration = Duration::from_micros(300);
 const ROLE: ProcessRole = ProcessRole::Plant;
 
 fn main() -> std::process::ExitCode {
-    let args = Args::parse();
-    run_process(ROLE, &args.run, setup, tick_loop)
+    run_process(ROLE, setup, tick_loop)
 }
 
 /// Everything the plant builds before it reports ready.
@@ -119,9 +106,9 @@ struct Built {
     wake_controller: Waker,
 }
 
-fn setup(shell: &Shell, run: &ResolvedRun) -> Result<Built, ProcessError> {
+fn setup(shell: &Shell, _run: &RunPlan, setup: PlantSetup) -> Result<Built, ProcessError> {
     Ok(Built {
-        plant: build_plant(&run.scenario)?,
+        plant: PlantNode::from_setup(&setup)?,
         states: shell.node.publisher::<PlantState>(services::PLANT_STATE)?,
         disturbances: shell
             .node
@@ -139,7 +126,7 @@ fn setup(shell: &Shell, run: &ResolvedRun) -> Result<Built, ProcessError> {
 
 fn tick_loop(
     shell: &Shell,
-    run: &ResolvedRun,
+    run: &RunPlan,
     start: &RunControl,
     built: &mut Built,
 ) -> Result<TimingReport, ProcessError> {
@@ -154,7 +141,7 @@ fn tick_loop(
     } = built;
     let pacer = Pacer::new(start.start_monotonic_ns, run.period_ns);
     // No margin without a spin budget (see `--spin-us`).
-    let early_ns = if run.spin.is_zero() {
+    let early_ns = if run.spin_us == 0 {
         0
     } else {
         PLANT_TIMER_MARGIN.as_nanos() as u64

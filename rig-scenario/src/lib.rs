@@ -16,6 +16,12 @@
 //! [controller]          # attitude law and tuning
 //! [disturbance]         # events, gusts, turbulence, ship deck
 //! ```
+//!
+//! A loaded scenario is also where each process's configuration comes from
+//! ([`setup`]): the launcher resolves it once and hands each process only
+//! its own part, so no process loads a scenario itself.
+
+pub mod setup;
 
 use std::fmt;
 use std::path::{Path, PathBuf};

@@ -18,17 +18,19 @@ use std::fs::File;
 use std::io::BufWriter;
 use std::time::{Duration, Instant, SystemTime, UNIX_EPOCH};
 
-use clap::Parser;
+use esc_bridge::SimEscBank;
 use esc_bridge::bridge::{BridgeConfig, CanEscBridge};
 use esc_bridge::dronecan::NodeId;
 use esc_bridge::link::{CanBus, LoggedBus};
+use esc_bridge::setup::{CanSetup, EscSetup};
 use esc_bridge::socketcan_bus::SocketCanBus;
 use iceoryx2::port::publisher::Publisher;
 use iceoryx2::port::subscriber::Subscriber;
-use rig::process::{CanArgs, ProcessError, ResolvedRun, RunArgs, Shell, relay_loop, run_process};
-use rig::sim::{build_esc, esc_motor};
+use rig_ipc::handover::RunPlan;
 use rig_ipc::ipc::{CHAIN_BUFFER, Transport, Waker};
+use rig_ipc::process::{ProcessError, relay_loop, run_process};
 use rig_ipc::realtime;
+use rig_ipc::shell::Shell;
 use rig_msgs::{
     EscFeedback, MotorCommand, ProcessRole, RunControl, RunMode, TICK_PERIOD_NS, TimingReport,
     services,
@@ -38,26 +40,13 @@ use rig_msgs::{
 #[global_allocator]
 static ALLOCATOR: rig_ipc::alloc::CountingAllocator = rig_ipc::alloc::CountingAllocator;
 
-#[derive(Parser)]
-#[command(name = "esc-bridge", version, about = "quadrig ESC bridge process")]
-struct Args {
-    #[command(flatten)]
-    run: RunArgs,
-    #[command(flatten)]
-    can: CanArgs,
-}
-
 const ROLE: ProcessRole = ProcessRole::EscBridge;
 
 /// Longest single wait for a CAN frame, so a stop is noticed promptly.
 const RECEIVE_SLICE: Duration = Duration::from_millis(20);
 
 fn main() -> std::process::ExitCode {
-    let args = Args::parse();
-    match args.can.can.clone() {
-        None => run_simulated(&args.run),
-        Some(interface) => run_can(&args, &interface),
-    }
+    run_process(ROLE, setup, tick_loop)
 }
 
 /// The bridge's place in the tick chain: commands in, feedback out, the
@@ -84,7 +73,7 @@ fn ports(shell: &Shell) -> Result<Ports, ProcessError> {
 /// feedback.
 fn bridge_loop(
     shell: &Shell,
-    run: &ResolvedRun,
+    run: &RunPlan,
     start: &RunControl,
     (commands, output, plant): &Ports,
     compute: impl FnMut(&MotorCommand) -> Result<EscFeedback, ProcessError>,
@@ -101,32 +90,50 @@ fn bridge_loop(
     )
 }
 
-fn run_simulated(args: &RunArgs) -> std::process::ExitCode {
-    run_process(
-        ROLE,
-        args,
-        |shell, run| Ok((build_esc(&run.scenario), ports(shell)?)),
-        |shell, run, start, (bank, ports)| {
-            let outcome = bridge_loop(shell, run, start, ports, |command| Ok(bank.update(command)));
-            // Failsafe: the simulated motors spin down.
-            bank.update(&MotorCommand::default());
-            outcome
-        },
-    )
+/// Why the CAN side failed (the run's `ProcessError::EscLink` carries it).
+#[derive(Debug, thiserror::Error)]
+enum CanSideError {
+    #[error(transparent)]
+    Link(#[from] esc_bridge::link::LinkError),
+    #[error(transparent)]
+    Bridge(#[from] esc_bridge::bridge::BridgeError),
+    #[error("--node-id {node_id}: {source}")]
+    NodeId {
+        node_id: u8,
+        #[source]
+        source: esc_bridge::dronecan::EncodeError,
+    },
+    #[error("cannot create --can-log {}: {source}", path.display())]
+    Log {
+        path: std::path::PathBuf,
+        #[source]
+        source: std::io::Error,
+    },
+    #[error(
+        "ESC of motor {motor} (ESC index {esc_index}) sent no esc.Status for RawCommand {tick} within {timeout_ms} ms (ESC off the bus, wrong ESC index, or esc-sim not running)"
+    )]
+    Silent {
+        motor: usize,
+        esc_index: u8,
+        tick: u64,
+        timeout_ms: u128,
+    },
+}
+
+/// The CAN side's error at `tick`, as the run reports it.
+fn esc_link(tick: u64) -> impl Fn(CanSideError) -> ProcessError {
+    move |error| ProcessError::EscLink {
+        tick,
+        source: Box::new(error),
+    }
 }
 
 fn link_error(tick: u64) -> impl Fn(esc_bridge::link::LinkError) -> ProcessError {
-    move |error| ProcessError::EscLink {
-        tick,
-        detail: error.to_string(),
-    }
+    move |error| esc_link(tick)(error.into())
 }
 
 fn bridge_error(tick: u64) -> impl Fn(esc_bridge::bridge::BridgeError) -> ProcessError {
-    move |error| ProcessError::EscLink {
-        tick,
-        detail: error.to_string(),
-    }
+    move |error| esc_link(tick)(error.into())
 }
 
 fn wall_clock_s() -> f64 {
@@ -135,18 +142,19 @@ fn wall_clock_s() -> f64 {
         .map_or(0.0, |since| since.as_secs_f64())
 }
 
-fn bridge_config(run: &ResolvedRun, can: &CanArgs) -> Result<BridgeConfig, ProcessError> {
-    let node_id = NodeId::new(can.node_id).map_err(|error| ProcessError::EscLink {
-        tick: 0,
-        detail: format!("--node-id {}: {error}", can.node_id),
+fn bridge_config(setup: &EscSetup, can: &CanSetup) -> Result<BridgeConfig, ProcessError> {
+    let node_id = NodeId::new(can.node_id).map_err(|source| {
+        esc_link(0)(CanSideError::NodeId {
+            node_id: can.node_id,
+            source,
+        })
     })?;
-    let (motor, initial_speed_rad_s) = esc_motor(&run.scenario);
     let ticks = |ms: u64| ms * 1_000_000 / TICK_PERIOD_NS;
     Ok(BridgeConfig {
         node_id,
         esc_map: can.esc_map,
-        max_speed_rad_s: motor.max_speed_rad_s,
-        initial_speed_rad_s,
+        max_speed_rad_s: setup.motor.max_speed_rad_s,
+        initial_speed_rad_s: setup.initial_speed_rad_s,
         stale_after_ticks: ticks(can.esc_stale_ms),
         offline_after_ticks: ticks(can.esc_offline_ms),
     })
@@ -169,9 +177,11 @@ impl CanPort {
         let Some(path) = can_log else {
             return Ok(Self::Plain(bus));
         };
-        let file = File::create(path).map_err(|error| ProcessError::EscLink {
-            tick: 0,
-            detail: format!("cannot create --can-log {}: {error}", path.display()),
+        let file = File::create(path).map_err(|source| {
+            esc_link(0)(CanSideError::Log {
+                path: path.to_path_buf(),
+                source,
+            })
         })?;
         let clock: fn() -> f64 = wall_clock_s;
         Ok(Self::Logged {
@@ -201,16 +211,48 @@ impl CanPort {
     }
 }
 
-fn run_can(args: &Args, interface: &str) -> std::process::ExitCode {
-    run_process(
-        ROLE,
-        &args.run,
-        |shell, run| {
-            let bridge = CanEscBridge::new(bridge_config(run, &args.can)?);
-            let port = CanPort::open(interface, args.can.can_log.as_deref())?;
-            Ok((bridge, port, ports(shell)?))
+/// Where the bridge's answers come from.
+enum Backend {
+    /// The simulated ESC bank.
+    Simulated(SimEscBank),
+    /// DroneCAN ESCs on a CAN interface.
+    Can {
+        bridge: Box<CanEscBridge>,
+        port: CanPort,
+        interface: String,
+    },
+}
+
+fn setup(shell: &Shell, _run: &RunPlan, setup: EscSetup) -> Result<(Backend, Ports), ProcessError> {
+    let backend = match &setup.can {
+        None => Backend::Simulated(SimEscBank::from_setup(&setup)),
+        Some(can) => Backend::Can {
+            bridge: Box::new(CanEscBridge::new(bridge_config(&setup, can)?)),
+            port: CanPort::open(&can.interface, can.can_log.as_deref())?,
+            interface: can.interface.clone(),
         },
-        |shell, run, start, (bridge, port, ports)| {
+    };
+    Ok((backend, ports(shell)?))
+}
+
+fn tick_loop(
+    shell: &Shell,
+    run: &RunPlan,
+    start: &RunControl,
+    (backend, ports): &mut (Backend, Ports),
+) -> Result<TimingReport, ProcessError> {
+    match backend {
+        Backend::Simulated(bank) => {
+            let outcome = bridge_loop(shell, run, start, ports, |command| Ok(bank.update(command)));
+            // Failsafe: the simulated motors spin down.
+            bank.update(&MotorCommand::default());
+            outcome
+        }
+        Backend::Can {
+            bridge,
+            port,
+            interface,
+        } => {
             let bus = port.bus();
             let outcome = bridge_loop(shell, run, start, ports, |command| {
                 answer(bus, bridge, run, shell.input_timeout(), command)
@@ -232,15 +274,15 @@ fn run_can(args: &Args, interface: &str) -> std::process::ExitCode {
                 stats.stale_ticks
             );
             outcome
-        },
-    )
+        }
+    }
 }
 
 /// One tick through CAN: send command k, collect telemetry, answer.
 fn answer(
     bus: &mut dyn CanBus,
     bridge: &mut CanEscBridge,
-    run: &ResolvedRun,
+    run: &RunPlan,
     timeout: Duration,
     command: &MotorCommand,
 ) -> Result<EscFeedback, ProcessError> {
@@ -261,14 +303,12 @@ fn answer(
                 let now = Instant::now();
                 if now >= deadline {
                     let (motor, esc_index) = bridge.first_not_fresh().unwrap_or((0, 0));
-                    return Err(ProcessError::EscLink {
+                    return Err(esc_link(tick)(CanSideError::Silent {
+                        motor: motor + 1,
+                        esc_index,
                         tick,
-                        detail: format!(
-                            "ESC of motor {} (ESC index {esc_index}) sent no esc.Status for RawCommand {tick} within {} ms (ESC off the bus, wrong ESC index, or esc-sim not running)",
-                            motor + 1,
-                            timeout.as_millis()
-                        ),
-                    });
+                        timeout_ms: timeout.as_millis(),
+                    }));
                 }
                 if let Some(received) = bus
                     .receive((deadline - now).min(RECEIVE_SLICE))

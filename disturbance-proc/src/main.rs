@@ -3,36 +3,22 @@
 //! Per tick: plant state k in → disturbance k out (wind, force, torque,
 //! deck), then wake the plant. Event-driven; never paces itself.
 
-use clap::Parser;
-use rig::process::{RunArgs, relay_loop, run_process};
-use rig::sim::build_disturbance;
+use disturbance_proc::{DisturbanceModel, DisturbanceSetup};
 use rig_ipc::ipc::CHAIN_BUFFER;
+use rig_ipc::process::{relay_loop, run_process};
 use rig_msgs::{Disturbance, PlantState, ProcessRole, services};
 
 // Counts every allocation so the run reports its tick loop's (zero).
 #[global_allocator]
 static ALLOCATOR: rig_ipc::alloc::CountingAllocator = rig_ipc::alloc::CountingAllocator;
 
-#[derive(Parser)]
-#[command(
-    name = "disturbance-proc",
-    version,
-    about = "quadrig disturbance process"
-)]
-struct Args {
-    #[command(flatten)]
-    run: RunArgs,
-}
-
 const ROLE: ProcessRole = ProcessRole::Disturbance;
 
 fn main() -> std::process::ExitCode {
-    let args = Args::parse();
     run_process(
         ROLE,
-        &args.run,
-        |shell, run| {
-            let model = build_disturbance(&run.scenario)?;
+        |shell, _run, setup: DisturbanceSetup| {
+            let model = DisturbanceModel::from_setup(&setup)?;
             let states = shell
                 .node
                 .subscriber::<PlantState>(services::PLANT_STATE, CHAIN_BUFFER)?;

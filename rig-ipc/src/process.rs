@@ -1,0 +1,309 @@
+//! A rig process from start to exit: read the handover, connect, build
+//! (before reporting ready, so the first tick pays for nothing), wait for
+//! the launcher's start, run the tick loop, report `Done` with its timing,
+//! `Failed` naming the peer it was waiting for, or `Stopped`.
+//!
+//! Also the loop of a process that answers each input with one output
+//! ([`relay_loop`]): the disturbance, the controller and the ESC bridge.
+
+use std::path::PathBuf;
+use std::process::ExitCode;
+
+use iceoryx2::port::publisher::Publisher;
+use iceoryx2::port::subscriber::Subscriber;
+use iceoryx2::prelude::ZeroCopySend;
+use rig_msgs::{
+    BadCode, FailureKind, ProcessRole, ProcessState, RunControl, Stamped, TickTiming, Timed,
+    TimingReport,
+};
+use serde::Serialize;
+use serde::de::DeserializeOwned;
+
+use crate::handover::{Handover, HandoverError, RunPlan};
+use crate::ipc::{self, IpcError, Transport, Waker};
+use crate::realtime;
+use crate::shell::{START_TIMEOUT, Shell};
+use crate::tick_timing::ProcessTiming;
+
+/// Why a process stopped before finishing its ticks.
+#[derive(Debug, thiserror::Error)]
+pub enum ProcessError {
+    #[error(transparent)]
+    Ipc(#[from] IpcError),
+    #[error("no input from {peer} for tick {tick} within {waited_ms} ms ({peer} dead or stalled)", peer = peer.name())]
+    InputTimeout {
+        peer: ProcessRole,
+        tick: u64,
+        waited_ms: u64,
+    },
+    #[error("input from {peer} stamped tick {received}, expected tick {expected}", peer = peer.name())]
+    StaleInput {
+        peer: ProcessRole,
+        expected: u64,
+        received: u64,
+    },
+    #[error(
+        "launcher runs configuration {launcher:016x}, this process resolved {ours:016x}: same scenario, seed, controller and mode required"
+    )]
+    ConfigMismatch { launcher: u64, ours: u64 },
+    #[error("no start from the launcher within {} s", START_TIMEOUT.as_secs())]
+    StartTimeout,
+    #[error("malformed message from a peer: {0}")]
+    BadPeer(#[from] BadCode),
+    #[error("{misses} deadline misses by tick {tick} (overrun policy: halt)")]
+    DeadlineMisses { tick: u64, misses: u64 },
+    #[error(transparent)]
+    Clock(#[from] realtime::RealtimeError),
+    #[error("the run description cannot be built: {0}")]
+    Build(#[from] rig_msgs::InvalidField),
+    #[error("ESC link at tick {tick}: {source}")]
+    EscLink {
+        tick: u64,
+        #[source]
+        source: Box<dyn std::error::Error + Send + Sync>,
+    },
+    #[error("stopped by the launcher")]
+    Stopped,
+    #[error(
+        "done, but the launcher did not release the rig within {waited_ms} ms (exiting anyway)"
+    )]
+    NotReleased { waited_ms: u64 },
+}
+
+impl ProcessError {
+    pub(crate) fn failure(&self) -> (FailureKind, u32, u64) {
+        match self {
+            Self::InputTimeout { peer, tick, .. } => {
+                (FailureKind::InputTimeout, peer.code(), *tick)
+            }
+            Self::StaleInput { peer, expected, .. } => {
+                (FailureKind::StaleInput, peer.code(), *expected)
+            }
+            Self::ConfigMismatch { .. } => (FailureKind::ConfigMismatch, 0, 0),
+            Self::DeadlineMisses { tick, .. } => (FailureKind::DeadlineMisses, 0, *tick),
+            Self::EscLink { tick, .. } => (FailureKind::EscLink, 0, *tick),
+            _ => (FailureKind::Transport, 0, 0),
+        }
+    }
+}
+
+/// The tick loop of a process that answers each input with one output:
+/// wait for input k from `peer`, compute, publish output k, wake the next
+/// process in the chain. Realtime skip-ahead is counted as misses.
+#[allow(clippy::too_many_arguments)]
+pub fn relay_loop<In, Out>(
+    shell: &Shell,
+    run: &RunPlan,
+    start: &RunControl,
+    role: ProcessRole,
+    (input, peer): (&Subscriber<Transport, In, ()>, ProcessRole),
+    (output, what): (&Publisher<Transport, Out, ()>, &str),
+    next: &Waker,
+    mut compute: impl FnMut(&In) -> Result<Out, ProcessError>,
+) -> Result<TimingReport, ProcessError>
+where
+    In: core::fmt::Debug + ZeroCopySend + Copy + Stamped + 'static,
+    Out: core::fmt::Debug + ZeroCopySend + Copy + Timed + 'static,
+{
+    let mut timing = ProcessTiming::new(run, start, role);
+    let mut tick = 0;
+    while tick < start.ticks {
+        let waiting_since = realtime::monotonic_now_ns();
+        let sample = shell.await_input(input, tick, peer)?;
+        timing.skipped(tick, sample.stamp().tick)?;
+        tick = sample.stamp().tick;
+        let release = timing.release(tick, waiting_since);
+        let mut message = compute(&sample)?;
+        // One clock read for both the message's timing and the tick's end:
+        // in the emulated VM of the vcan tests a read is a syscall on an
+        // emulated HPET, so each one costs a share of the 1 ms tick.
+        let done_ns = realtime::monotonic_now_ns();
+        message.set_timing(TickTiming {
+            lateness_ns: release.lateness_ns,
+            execution_ns: done_ns.saturating_sub(release.woke_ns),
+        });
+        ipc::send(output, message, what)?;
+        next.wake()?;
+        timing.record(tick, &release, done_ns)?;
+        tick += 1;
+    }
+    Ok(timing.report())
+}
+
+/// Exit codes of the process binaries.
+pub mod exit {
+    /// Every tick done.
+    pub const DONE: u8 = 0;
+    /// A runtime failure (peer timeout, stale input, transport).
+    pub const FAILED: u8 = 1;
+    /// Bad command line or scenario.
+    pub const BAD_INPUT: u8 = 2;
+    /// Stopped by the launcher.
+    pub const STOPPED: u8 = 5;
+}
+
+/// Runs a process: resolve, connect, build everything (`setup`: models and
+/// ports, before reporting ready, so the first tick pays for nothing), wait
+/// for start, run `tick_loop` with what `setup` built, report.
+///
+/// A process that finished every tick keeps its ports until the launcher
+/// releases it ([`Shell::linger`]): a peer still in its last ticks would
+/// otherwise see a port vanish, and iceoryx2 rebuilds its connection list
+/// on that, which allocates inside that peer's tick loop.
+pub fn run_process<Config, Built>(
+    role: ProcessRole,
+    setup: impl FnOnce(&Shell, &RunPlan, Config) -> Result<Built, ProcessError>,
+    tick_loop: impl FnOnce(
+        &Shell,
+        &RunPlan,
+        &RunControl,
+        &mut Built,
+    ) -> Result<TimingReport, ProcessError>,
+) -> ExitCode
+where
+    Config: Serialize + DeserializeOwned,
+{
+    let handover =
+        match ProcessArgs::parse(role).and_then(|args| Ok(Handover::<Config>::load(&args.run)?)) {
+            Ok(handover) => handover,
+            Err(ArgsError::Help(text)) => {
+                print!("{text}");
+                return ExitCode::from(exit::DONE);
+            }
+            Err(error) => {
+                eprintln!("{}: error: {error}", role.name());
+                return ExitCode::from(exit::BAD_INPUT);
+            }
+        };
+    let Handover {
+        run,
+        process: config,
+    } = handover;
+    for warning in realtime::apply(&run.realtime_options()) {
+        eprintln!("{}: warning: {warning}", role.name());
+    }
+    crate::alloc::read_trace_env();
+    let shell = match Shell::connect(role, &run) {
+        Ok(shell) => shell,
+        Err(error) => {
+            eprintln!("{}: error: {error}", role.name());
+            return ExitCode::from(exit::FAILED);
+        }
+    };
+    let mut built = None;
+    let outcome = setup(&shell, &run, config).and_then(|setup| {
+        let built = built.insert(setup);
+        shell.report(ProcessState::Ready, 0, None, TimingReport::default())?;
+        let start = shell.await_start()?;
+        tick_loop(&shell, &run, &start, built)
+    });
+    let (state, code, timing, error) = match outcome {
+        Ok(report) => (ProcessState::Done, exit::DONE, report, None),
+        Err(ProcessError::Stopped) => (
+            ProcessState::Stopped,
+            exit::STOPPED,
+            TimingReport::default(),
+            None,
+        ),
+        Err(error) => (
+            ProcessState::Failed,
+            exit::FAILED,
+            TimingReport::default(),
+            Some(error),
+        ),
+    };
+    if let Some(error) = &error {
+        eprintln!("{}: error: {error}", role.name());
+    }
+    if let Err(report_error) = shell.report(state, timing.ticks, error.as_ref(), timing) {
+        eprintln!(
+            "{}: error: cannot report to the launcher: {report_error}",
+            role.name()
+        );
+    } else if state == ProcessState::Done
+        && let Err(linger_error) = shell.linger()
+    {
+        eprintln!("{}: warning: {linger_error}", role.name());
+    }
+    drop(built);
+    ExitCode::from(code)
+}
+
+/// The command line of a process binary: `--run FILE`, the handover the
+/// launcher wrote (`rig run` puts it in the run's `logs/` folder), and
+/// `--help`/`--version`. Nothing else: every option of the run is in the
+/// file.
+#[derive(Debug)]
+pub struct ProcessArgs {
+    /// The handover file.
+    pub run: PathBuf,
+}
+
+/// Why a process's command line was refused (or answered).
+#[derive(Debug, thiserror::Error)]
+pub enum ArgsError {
+    /// `--help` or `--version`: print this and exit successfully.
+    #[error("{0}")]
+    Help(String),
+    /// Anything else: clap's message, on one line.
+    #[error("{}", first_line(.0))]
+    Usage(#[source] clap::Error),
+    /// No `--run FILE`.
+    #[error("--run FILE is required (the run description `rig run` writes)")]
+    MissingRun,
+    /// The handover file could not be read.
+    #[error(transparent)]
+    Handover(#[from] HandoverError),
+}
+
+impl ProcessArgs {
+    /// Parses this process's command line.
+    pub fn parse(role: ProcessRole) -> Result<Self, ArgsError> {
+        Self::parse_from(role, std::env::args_os())
+    }
+
+    /// Parses `argv` (its first item is the program).
+    pub fn parse_from(
+        role: ProcessRole,
+        argv: impl IntoIterator<Item = impl Into<std::ffi::OsString> + Clone>,
+    ) -> Result<Self, ArgsError> {
+        let command = clap::Command::new(role.name())
+            .version(env!("CARGO_PKG_VERSION"))
+            .about(format!(
+                "quadrig {} process, started by `rig run`",
+                role.name()
+            ))
+            .arg(
+                clap::Arg::new("run")
+                    .long("run")
+                    .value_name("FILE")
+                    .required(true)
+                    .value_parser(clap::value_parser!(PathBuf))
+                    .help("The run description `rig run` wrote for this process (TOML)"),
+            );
+        match command.try_get_matches_from(argv) {
+            Ok(mut matches) => Ok(Self {
+                run: matches
+                    .remove_one::<PathBuf>("run")
+                    .ok_or(ArgsError::MissingRun)?,
+            }),
+            Err(error) => match error.kind() {
+                clap::error::ErrorKind::DisplayHelp | clap::error::ErrorKind::DisplayVersion => {
+                    Err(ArgsError::Help(error.to_string()))
+                }
+                _ => Err(ArgsError::Usage(error)),
+            },
+        }
+    }
+}
+
+/// The first line of clap's message, without its `error: ` prefix (the
+/// process prints its own).
+fn first_line(error: &clap::Error) -> String {
+    let text = error.to_string();
+    text.lines()
+        .next()
+        .unwrap_or_default()
+        .trim_start_matches("error: ")
+        .to_string()
+}

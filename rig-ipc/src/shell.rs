@@ -1,0 +1,310 @@
+//! The connected process: its iceoryx2 node, its inbox, the launcher's
+//! run control and its own health channel, and the bounded waits every
+//! tick loop is built from.
+//!
+//! Every wait is bounded: inputs by the input timeout (lockstep
+//! `--timeout-ms`, realtime `--peer-timeout-ms`), the start by
+//! [`START_TIMEOUT`]. A process that waits never spins unboundedly: it may
+//! yield-poll for its spin budget, then blocks on its inbox in slices so it
+//! can notice a `Stop`.
+
+use std::time::{Duration, Instant};
+
+use iceoryx2::port::publisher::Publisher;
+use iceoryx2::port::subscriber::Subscriber;
+use iceoryx2::prelude::ZeroCopySend;
+use rig_msgs::{
+    FailureKind, Health, ProcessRole, ProcessState, RunCommand, RunControl, RunMode, Stamp,
+    Stamped, TimingReport, services,
+};
+
+use crate::handover::RunPlan;
+use crate::ipc::{self, CHAIN_BUFFER, Inbox, IpcError, RigNode, Transport, Waker};
+use crate::process::ProcessError;
+use crate::realtime;
+use crate::tick_timing::release_of;
+
+/// How long a process waits for the launcher's start after reporting ready.
+pub const START_TIMEOUT: Duration = Duration::from_secs(30);
+
+/// Realtime: an input missing this long means its producer died or stalled
+/// (default of `--peer-timeout-ms`).
+pub const REALTIME_PEER_TIMEOUT: Duration = Duration::from_millis(100);
+
+/// Realtime: wall-clock period of real time, µs (default of `--period-us`).
+pub const REALTIME_PERIOD_US: u64 = rig_msgs::TICK_PERIOD_NS / 1000;
+
+/// Realtime: the plant's timer fires this long before each release and the
+/// rest is spun, so timer wake-up lateness does not delay the tick (none
+/// with `--spin-us 0`).
+pub const PLANT_TIMER_MARGIN: Duration = Duration::from_micros(200);
+
+/// Realtime: consumers stop sleeping this long before a tick's release and
+/// poll until this long after it, so the plant's state reaches them without
+/// an event wake-up. A timed sleep itself wakes 50–200 µs late on a VM
+/// without SCHED_FIFO, hence the margin.
+pub const REALTIME_EARLY_WAKE: Duration = Duration::from_micros(200);
+
+/// Longest single block on the inbox, so a `Stop` is seen promptly even
+/// when no producer notifies.
+const WAIT_SLICE: Duration = Duration::from_millis(20);
+
+/// How much longer than the launcher's own wait for the last report (the
+/// input timeout plus 1 s) a finished process waits to be released.
+const LINGER_MARGIN: Duration = Duration::from_secs(2);
+
+/// A connected process.
+pub struct Shell {
+    pub role: ProcessRole,
+    pub node: RigNode,
+    pub inbox: Inbox,
+    control: Subscriber<Transport, RunControl, ()>,
+    health: Publisher<Transport, Health, ()>,
+    launcher: Waker,
+    config_hash: u64,
+    input_timeout: Duration,
+    spin: Duration,
+    mode: RunMode,
+    /// Realtime: CLOCK_MONOTONIC release of tick 0 (set by the start message).
+    start_ns: std::cell::Cell<u64>,
+    /// Realtime: wall-clock ns between releases.
+    period_ns: u64,
+    /// Ticks in the run (set by the start message): no valid input is stamped
+    /// at or beyond it.
+    ticks: std::cell::Cell<u64>,
+}
+
+impl Shell {
+    /// Connects `role` to its rig (the caller reports `Ready` once its own
+    /// ports and models are built).
+    pub fn connect(role: ProcessRole, run: &RunPlan) -> Result<Self, IpcError> {
+        let node = RigNode::new(&run.rig_id, role)?;
+        let shell = Self {
+            role,
+            inbox: node.inbox(role)?,
+            control: node.subscriber::<RunControl>(services::RUN_CONTROL, CHAIN_BUFFER)?,
+            health: node.publisher::<Health>(services::HEALTH)?,
+            launcher: node.waker(ProcessRole::Launcher)?,
+            node,
+            config_hash: run.config_hash,
+            input_timeout: run.input_timeout(),
+            spin: run.spin(),
+            mode: run.mode,
+            start_ns: std::cell::Cell::new(0),
+            period_ns: run.period_ns,
+            ticks: std::cell::Cell::new(0),
+        };
+        Ok(shell)
+    }
+
+    /// Publishes this process's health and wakes the launcher.
+    pub fn report(
+        &self,
+        state: ProcessState,
+        tick: u64,
+        error: Option<&ProcessError>,
+        timing: TimingReport,
+    ) -> Result<(), IpcError> {
+        let (failure, peer, failed_tick) =
+            error.map_or((FailureKind::None, 0, 0), ProcessError::failure);
+        let health = Health {
+            stamp: Stamp::new(tick, tick),
+            process: self.role.code(),
+            state: state as u32,
+            pid: std::process::id(),
+            failure: failure as u32,
+            failed_tick,
+            peer,
+            _pad: 0,
+            config_hash: self.config_hash,
+            timing,
+        };
+        ipc::send(&self.health, health, "health")?;
+        self.launcher.wake()
+    }
+
+    /// Waits for `Start` (bounded); refuses a launcher with another hash.
+    pub fn await_start(&self) -> Result<RunControl, ProcessError> {
+        let deadline = Instant::now() + START_TIMEOUT;
+        loop {
+            if let Some(control) = ipc::receive(&self.control, "run control")? {
+                match RunCommand::from_code(control.command)? {
+                    RunCommand::Start if control.config_hash != self.config_hash => {
+                        return Err(ProcessError::ConfigMismatch {
+                            launcher: control.config_hash,
+                            ours: self.config_hash,
+                        });
+                    }
+                    RunCommand::Start => {
+                        self.start_ns.set(control.start_monotonic_ns);
+                        self.ticks.set(control.ticks);
+                        return Ok(control);
+                    }
+                    RunCommand::Stop => return Err(ProcessError::Stopped),
+                }
+            }
+            let now = Instant::now();
+            if now >= deadline {
+                return Err(ProcessError::StartTimeout);
+            }
+            self.inbox.wait((deadline - now).min(WAIT_SLICE))?;
+        }
+    }
+
+    /// After the last tick: waits until the launcher releases the rig (its
+    /// stop once every process is done), at most the launcher's own wait
+    /// for the last report plus a second, so a process whose launcher is
+    /// gone still exits.
+    pub fn linger(&self) -> Result<(), ProcessError> {
+        let until = Instant::now() + self.input_timeout + LINGER_MARGIN;
+        loop {
+            match self.check_stop() {
+                Err(ProcessError::Stopped) => return Ok(()),
+                Err(error) => return Err(error),
+                Ok(()) => {}
+            }
+            let now = Instant::now();
+            if now >= until {
+                return Err(ProcessError::NotReleased {
+                    waited_ms: (self.input_timeout + LINGER_MARGIN).as_millis() as u64,
+                });
+            }
+            self.inbox.wait((until - now).min(WAIT_SLICE))?;
+        }
+    }
+
+    /// Returns `Err(Stopped)` if the launcher asked to stop.
+    pub fn check_stop(&self) -> Result<(), ProcessError> {
+        while let Some(control) = ipc::receive(&self.control, "run control")? {
+            if RunCommand::from_code(control.command)? == RunCommand::Stop {
+                return Err(ProcessError::Stopped);
+            }
+        }
+        Ok(())
+    }
+
+    /// Blocks until something may have arrived or `until` passes: yield-polls
+    /// during the spin budget (measured from `started`), then sleeps on the
+    /// inbox in slices. Also watches for `Stop`.
+    pub fn idle(&self, started: Instant, until: Instant) -> Result<(), ProcessError> {
+        let now = Instant::now();
+        if now.duration_since(started) < self.spin {
+            std::thread::yield_now();
+            return Ok(());
+        }
+        self.check_stop()?;
+        if now < until {
+            self.inbox.wait((until - now).min(WAIT_SLICE))?;
+        }
+        Ok(())
+    }
+
+    /// Realtime variant of [`Self::idle`] for an input of tick `tick`: it
+    /// cannot come before the tick's release, so sleep on the inbox until
+    /// shortly before it, then yield-poll for the spin budget (an event
+    /// wake-up costs tens of µs, a poll ~1 µs), then sleep again.
+    fn idle_realtime(&self, tick: u64, until: Instant) -> Result<(), ProcessError> {
+        let release_ns = release_of(self.start_ns.get(), tick, self.period_ns);
+        let now_ns = realtime::monotonic_now_ns();
+        let spin_ns = self.spin.as_nanos() as u64;
+        // With no spin budget (`--spin-us 0`, e.g. under SCHED_FIFO where
+        // spinning eats the real-time bandwidth) wake at the release and
+        // block on the inbox.
+        let margin_ns = if spin_ns == 0 {
+            0
+        } else {
+            REALTIME_EARLY_WAKE.as_nanos() as u64
+        };
+        let wake_ns = release_ns.saturating_sub(margin_ns);
+        if now_ns < wake_ns {
+            // Nothing can arrive before the release, so sleep on the clock
+            // (µs precision) rather than on the inbox, whose timed wait has
+            // millisecond granularity. At most one tick, so a stop is still
+            // seen promptly.
+            self.check_stop()?;
+            realtime::Pacer::new(wake_ns.min(now_ns + WAIT_SLICE.as_nanos() as u64), 1)
+                .wait_until_release(0)?;
+            return Ok(());
+        }
+        if now_ns < release_ns + spin_ns.max(margin_ns) {
+            std::thread::yield_now();
+            return Ok(());
+        }
+        self.check_stop()?;
+        let now = Instant::now();
+        if now < until {
+            self.inbox.wait((until - now).min(WAIT_SLICE))?;
+        }
+        Ok(())
+    }
+
+    pub fn input_timeout(&self) -> Duration {
+        self.input_timeout
+    }
+
+    /// Waits for the sample of tick `tick` from `peer` (bounded by the input
+    /// timeout). Older samples are skipped.
+    ///
+    /// Lockstep: only tick `tick` is accepted; a newer one means the chain
+    /// broke. Realtime: the chain does not wait for a slow consumer, so after
+    /// a stall the queue may hold later ticks (or have dropped the wanted one):
+    /// the newest sample at or after `tick` is returned and the caller skips
+    /// ahead to its tick, counting the skipped ticks as misses.
+    pub fn await_input<T: core::fmt::Debug + ZeroCopySend + Copy + Stamped + 'static>(
+        &self,
+        subscriber: &Subscriber<Transport, T, ()>,
+        tick: u64,
+        peer: ProcessRole,
+    ) -> Result<T, ProcessError> {
+        let started = Instant::now();
+        let deadline = started + self.input_timeout;
+        let mut newest: Option<T> = None;
+        loop {
+            while let Some(sample) = ipc::receive(subscriber, peer.name())? {
+                let received = sample.stamp().tick;
+                if received < tick {
+                    continue;
+                }
+                // A stamp the producer cannot have reached is a broken peer,
+                // not a reason to skip ahead (or to loop for 2^64 ticks).
+                let reachable = match self.mode {
+                    RunMode::Lockstep => self.ticks.get(),
+                    RunMode::Realtime => {
+                        let elapsed_ns =
+                            realtime::monotonic_now_ns().saturating_sub(self.start_ns.get());
+                        (elapsed_ns / self.period_ns + 2).min(self.ticks.get())
+                    }
+                };
+                if received >= reachable {
+                    return Err(ProcessError::StaleInput {
+                        peer,
+                        expected: tick,
+                        received,
+                    });
+                }
+                if received > tick && self.mode == RunMode::Lockstep {
+                    return Err(ProcessError::StaleInput {
+                        peer,
+                        expected: tick,
+                        received,
+                    });
+                }
+                newest = Some(sample);
+            }
+            if let Some(sample) = newest {
+                return Ok(sample);
+            }
+            if Instant::now() >= deadline {
+                return Err(ProcessError::InputTimeout {
+                    peer,
+                    tick,
+                    waited_ms: self.input_timeout.as_millis() as u64,
+                });
+            }
+            match self.mode {
+                RunMode::Lockstep => self.idle(started, deadline)?,
+                RunMode::Realtime => self.idle_realtime(tick, deadline)?,
+            }
+        }
+    }
+}
