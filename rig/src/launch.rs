@@ -522,7 +522,7 @@ fn start_emulator(
     ready_timeout: Duration,
 ) -> Result<Emulator, LaunchError> {
     let log = logs_dir.join("esc-sim.log");
-    let args_out = vec![
+    let mut args_out = vec![
         args.scenario.display().to_string(),
         "--can".to_string(),
         interface.to_string(),
@@ -533,6 +533,18 @@ fn start_emulator(
         "--period-us".to_string(),
         (run.plan.period_ns / 1000).to_string(),
     ];
+    if run.plan.mode == RunMode::Lockstep {
+        // In lockstep the emulated ESCs are stepped by the rig's commands,
+        // so a gap between commands is the rig waiting, and the rig's own
+        // stall limit (`--timeout-ms`) is the one that applies: with the
+        // ESCs' 200 ms default a host that pauses the rig for longer (an
+        // emulated VM under load does) stops the motors mid-run and the
+        // run stops being a function of its commands.
+        args_out.extend([
+            "--command-timeout-ms".to_string(),
+            run.plan.input_timeout_ms.to_string(),
+        ]);
+    }
     let child = spawn_child("esc-sim", &sibling_binary("esc-sim"), &args_out, &log)?;
     let mut emulator = Emulator {
         child,
