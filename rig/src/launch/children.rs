@@ -1,0 +1,355 @@
+//! The launcher's children: the four rig processes and `esc-sim`, each
+//! started on its handover in its own process group, watched, stopped and
+//! always reaped.
+
+use std::fs::File;
+use std::path::{Path, PathBuf};
+use std::process::{Child, Command, ExitStatus, Stdio};
+use std::sync::atomic::Ordering;
+use std::time::{Duration, Instant};
+
+use rig_ipc::ipc::{self, Transport};
+use rig_msgs::{Health, ProcessRole, ProcessState, RunCommand, RunControl, RunMode, Stamp};
+use serde::Serialize;
+
+use crate::resolve::{ResolvedRun, RunArgs};
+use esc_bridge::setup::CanSetup;
+use rig_ipc::handover::{Handover, HandoverError, RunPlan};
+
+use super::{CanLaunch, INTERRUPTED, LaunchError, output_error};
+
+/// How long stopped children get to exit before they are killed.
+pub(super) const STOP_GRACE: Duration = Duration::from_millis(500);
+
+/// One spawned process.
+pub(super) struct Process {
+    pub(super) role: ProcessRole,
+    pub(super) child: Child,
+    pub(super) exit: Option<ExitStatus>,
+    pub(super) health: Option<Health>,
+    pub(super) log: PathBuf,
+}
+
+impl Process {
+    pub(super) fn poll_exit(&mut self) {
+        if self.exit.is_none()
+            && let Ok(Some(status)) = self.child.try_wait()
+        {
+            self.exit = Some(status);
+        }
+    }
+
+    pub(super) fn state(&self) -> Option<ProcessState> {
+        self.health
+            .and_then(|health| ProcessState::from_code(health.state).ok())
+    }
+
+    pub(super) fn describe_exit(&self) -> String {
+        use std::os::unix::process::ExitStatusExt;
+        match self.exit {
+            Some(status) => match (status.code(), status.signal()) {
+                (Some(code), _) => format!("exited with status {code}"),
+                (None, Some(signal)) => format!("was killed by signal {signal}"),
+                _ => "exited".to_string(),
+            },
+            None => "is running".to_string(),
+        }
+    }
+
+    pub(super) fn last_log_line(&self) -> Option<String> {
+        last_log_line(&self.log)
+    }
+}
+
+pub(super) fn sibling_binary(name: &str) -> PathBuf {
+    std::env::current_exe()
+        .ok()
+        .and_then(|exe| exe.parent().map(Path::to_path_buf))
+        .unwrap_or_else(|| PathBuf::from("."))
+        .join(name)
+}
+
+pub(super) fn binary_path(role: ProcessRole) -> PathBuf {
+    sibling_binary(role.name())
+}
+
+/// The running `esc-sim`.
+pub(super) struct Emulator {
+    pub(super) child: Child,
+    pub(super) log: PathBuf,
+    pub(super) exit: Option<ExitStatus>,
+}
+
+impl Emulator {
+    pub(super) fn poll_exit(&mut self) {
+        if self.exit.is_none()
+            && let Ok(Some(status)) = self.child.try_wait()
+        {
+            self.exit = Some(status);
+        }
+    }
+
+    pub(super) fn last_log_line(&self) -> Option<String> {
+        last_log_line(&self.log)
+    }
+
+    /// SIGTERM, a grace period, SIGKILL; always reaped.
+    pub(super) fn stop(&mut self) {
+        self.poll_exit();
+        if self.exit.is_none() {
+            if let Ok(pid) = i32::try_from(self.child.id()) {
+                // SAFETY: sending a signal to our own child's pid.
+                unsafe {
+                    libc::kill(pid, libc::SIGTERM);
+                }
+            }
+            let deadline = Instant::now() + STOP_GRACE;
+            while Instant::now() < deadline && self.exit.is_none() {
+                std::thread::sleep(Duration::from_millis(2));
+                self.poll_exit();
+            }
+            if self.exit.is_none() {
+                let _ = self.child.kill();
+            }
+        }
+        if let Ok(status) = self.child.wait() {
+            self.exit.get_or_insert(status);
+        }
+    }
+}
+
+/// Starts `esc-sim` and waits until it listens on the interface.
+pub(super) fn start_emulator(
+    run: &ResolvedRun,
+    args: &RunArgs,
+    can: &CanLaunch,
+    interface: &str,
+    logs_dir: &Path,
+    ready_timeout: Duration,
+) -> Result<Emulator, LaunchError> {
+    let log = logs_dir.join("esc-sim.log");
+    let mut args_out = vec![
+        args.scenario.display().to_string(),
+        "--can".to_string(),
+        interface.to_string(),
+        "--mode".to_string(),
+        run.plan.mode.name().to_string(),
+        "--status-rate-hz".to_string(),
+        can.status_rate_hz.to_string(),
+        "--period-us".to_string(),
+        (run.plan.period_ns / 1000).to_string(),
+    ];
+    if run.plan.mode == RunMode::Lockstep {
+        // In lockstep the emulated ESCs are stepped by the rig's commands,
+        // so a gap between commands is the rig waiting, and the rig's own
+        // stall limit (`--timeout-ms`) is the one that applies: with the
+        // ESCs' 200 ms default a host that pauses the rig for longer (an
+        // emulated VM under load does) stops the motors mid-run and the
+        // run stops being a function of its commands.
+        args_out.extend([
+            "--command-timeout-ms".to_string(),
+            run.plan.input_timeout_ms.to_string(),
+        ]);
+    }
+    let child = spawn_child("esc-sim", &sibling_binary("esc-sim"), &args_out, &log)?;
+    let mut emulator = Emulator {
+        child,
+        log,
+        exit: None,
+    };
+    let deadline = Instant::now() + ready_timeout;
+    loop {
+        let text = std::fs::read_to_string(&emulator.log).unwrap_or_default();
+        if text.lines().any(|line| line.starts_with("esc-sim: ready")) {
+            return Ok(emulator);
+        }
+        emulator.poll_exit();
+        let failed = emulator.exit.is_some() || Instant::now() >= deadline;
+        if failed || INTERRUPTED.load(Ordering::SeqCst) {
+            let what = match emulator.exit {
+                Some(status) => format!("exited ({status})"),
+                None => format!(
+                    "did not start listening within {} s",
+                    ready_timeout.as_secs()
+                ),
+            };
+            let detail = emulator
+                .last_log_line()
+                .map(|line| format!(": {line}"))
+                .unwrap_or_default();
+            emulator.stop();
+            return Err(LaunchError::Failed(format!(
+                "esc-sim on {interface} {what}{detail}"
+            )));
+        }
+        std::thread::sleep(Duration::from_millis(5));
+    }
+}
+
+/// Warnings go to each process's log; the user sees the first few of each
+/// here (refused real-time requests, deadline misses) and where the rest are.
+pub(super) fn surface_warnings(processes: &[Process]) {
+    const SHOWN: usize = 3;
+    for process in processes {
+        let Ok(text) = std::fs::read_to_string(&process.log) else {
+            continue;
+        };
+        let warnings: Vec<&str> = text
+            .lines()
+            .filter(|line| line.contains("warning:"))
+            .collect();
+        for line in warnings.iter().take(SHOWN) {
+            eprintln!("{line}");
+        }
+        if warnings.len() > SHOWN {
+            eprintln!(
+                "{}: {} more warnings in {}",
+                process.role.name(),
+                warnings.len() - SHOWN,
+                process.log.display()
+            );
+        }
+    }
+}
+
+/// Writes `role`'s handover next to its log and starts it on it.
+pub(super) fn spawn(
+    role: ProcessRole,
+    run: &ResolvedRun,
+    can: Option<CanSetup>,
+    logs_dir: &Path,
+) -> Result<Process, LaunchError> {
+    let log = logs_dir.join(format!("{}.log", role.name()));
+    let handover_path = logs_dir.join(format!("{}.run.toml", role.name()));
+    let plan = run.plan_for(role);
+    let scenario = &run.scenario;
+    let written = match role {
+        ProcessRole::Plant => write_handover(&handover_path, plan, scenario.plant_setup()),
+        ProcessRole::Disturbance => {
+            write_handover(&handover_path, plan, scenario.disturbance_setup())
+        }
+        ProcessRole::Controller => {
+            write_handover(&handover_path, plan, scenario.controller_setup()?)
+        }
+        ProcessRole::EscBridge | ProcessRole::Launcher => {
+            write_handover(&handover_path, plan, scenario.esc_setup(can))
+        }
+    };
+    written.map_err(|source| LaunchError::Handover {
+        process: role.name(),
+        source,
+    })?;
+    let child_args = ["--run".to_string(), handover_path.display().to_string()];
+    let child = spawn_child(role.name(), &binary_path(role), &child_args, &log)?;
+    Ok(Process {
+        role,
+        child,
+        exit: None,
+        health: None,
+        log,
+    })
+}
+
+pub(super) fn write_handover<C: Serialize + serde::de::DeserializeOwned>(
+    path: &Path,
+    run: RunPlan,
+    process: C,
+) -> Result<(), HandoverError> {
+    Handover { run, process }.write(path)
+}
+
+/// Starts a child in its own process group (a Ctrl-C reaches only the
+/// launcher), stderr to `log`, killed by the kernel if the launcher dies.
+pub(super) fn spawn_child(
+    name: &'static str,
+    path: &Path,
+    args: &[String],
+    log: &Path,
+) -> Result<Child, LaunchError> {
+    use std::os::unix::process::CommandExt;
+    let log_file = File::create(log).map_err(output_error(log))?;
+    let mut command = Command::new(path);
+    command
+        .args(args)
+        .stdin(Stdio::null())
+        .stdout(Stdio::null())
+        .stderr(Stdio::from(log_file))
+        .process_group(0);
+    // SAFETY: between fork and exec only prctl is called, which is
+    // async-signal-safe. If the launcher dies (even by SIGKILL), the kernel
+    // kills the child, so no orphan runs out its ticks alone.
+    unsafe {
+        command.pre_exec(|| {
+            if libc::prctl(libc::PR_SET_PDEATHSIG, libc::SIGKILL) != 0 {
+                return Err(std::io::Error::last_os_error());
+            }
+            Ok(())
+        });
+    }
+    command.spawn().map_err(|source| LaunchError::Spawn {
+        process: name,
+        path: path.to_path_buf(),
+        source,
+    })
+}
+
+/// The last non-empty line a child wrote to its log.
+pub(super) fn last_log_line(log: &Path) -> Option<String> {
+    let text = std::fs::read_to_string(log).ok()?;
+    text.lines()
+        .rev()
+        .find(|line| !line.trim().is_empty())
+        .map(str::to_string)
+}
+
+pub(super) fn send_control(
+    control: &iceoryx2::port::publisher::Publisher<Transport, RunControl, ()>,
+    wakers: &[ipc::Waker],
+    message: RunControl,
+) -> Result<(), ipc::IpcError> {
+    ipc::send(control, message, "run control")?;
+    for waker in wakers {
+        waker.wake()?;
+    }
+    Ok(())
+}
+
+/// Stops every child still running, kills what does not exit within the
+/// grace period, and reaps all of them.
+pub(super) fn stop_and_reap(
+    control: &iceoryx2::port::publisher::Publisher<Transport, RunControl, ()>,
+    wakers: &[ipc::Waker],
+    processes: &mut [Process],
+    tick: u64,
+) {
+    for process in processes.iter_mut() {
+        process.poll_exit();
+    }
+    if processes.iter().any(|process| process.exit.is_none()) {
+        let stop = RunControl {
+            stamp: Stamp::new(tick, tick),
+            command: RunCommand::Stop as u32,
+            ..Default::default()
+        };
+        if let Err(error) = send_control(control, wakers, stop) {
+            eprintln!("rig: cannot send stop: {error}");
+        }
+        let deadline = Instant::now() + STOP_GRACE;
+        while Instant::now() < deadline
+            && processes.iter_mut().any(|process| {
+                process.poll_exit();
+                process.exit.is_none()
+            })
+        {
+            std::thread::sleep(Duration::from_millis(2));
+        }
+    }
+    for process in processes.iter_mut() {
+        if process.exit.is_none() {
+            let _ = process.child.kill();
+        }
+        if let Ok(status) = process.child.wait() {
+            process.exit.get_or_insert(status);
+        }
+    }
+}

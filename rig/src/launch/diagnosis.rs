@@ -1,0 +1,181 @@
+//! What went wrong, and who: health reports, the culprit of a failed run,
+//! and the report of a stalled chain.
+
+use std::time::Duration;
+
+use iceoryx2::port::subscriber::Subscriber;
+use rig_ipc::ipc::{self, Transport};
+use rig_msgs::{FailureKind, Health, ProcessRole, ProcessState};
+
+use super::LaunchError;
+use super::children::Process;
+use super::recorder::Recorder;
+
+pub(super) fn read_health(
+    health: &Subscriber<Transport, Health, ()>,
+    processes: &mut [Process],
+) -> Result<(), LaunchError> {
+    while let Some(report) = ipc::receive(health, "health")? {
+        let role = ProcessRole::from_code(report.process)
+            .map_err(|error| LaunchError::Failed(format!("malformed health report: {error}")))?;
+        ProcessState::from_code(report.state).map_err(|error| {
+            LaunchError::Failed(format!(
+                "malformed health report from {}: {error}",
+                role.name()
+            ))
+        })?;
+        if let Some(process) = processes.iter_mut().find(|process| process.role == role) {
+            process.health = Some(report);
+        }
+    }
+    Ok(())
+}
+
+/// A failure as a process reported it.
+#[derive(Clone, Copy, Debug)]
+pub(super) struct ReportedFailure {
+    pub(super) kind: FailureKind,
+    /// The producer whose input was missing, if that was the failure.
+    pub(super) peer: Option<ProcessRole>,
+    pub(super) tick: u64,
+}
+
+pub(super) fn reported_failure(process: &Process) -> Option<ReportedFailure> {
+    let health = process.health?;
+    if ProcessState::from_code(health.state).ok()? != ProcessState::Failed {
+        return None;
+    }
+    Some(ReportedFailure {
+        kind: FailureKind::from_code(health.failure).unwrap_or(FailureKind::Transport),
+        peer: ProcessRole::from_code(health.peer).ok(),
+        tick: health.failed_tick,
+    })
+}
+
+/// How long, after the first sign of trouble, other processes get to report.
+pub(super) const DIAGNOSIS_SETTLE: Duration = Duration::from_millis(300);
+
+/// A child died before finishing, or a process reported a failure.
+pub(super) fn something_wrong(processes: &[Process]) -> bool {
+    processes.iter().any(|process| {
+        (process.exit.is_some() && process.state() != Some(ProcessState::Done))
+            || reported_failure(process).is_some()
+    })
+}
+
+/// Every process has exited or reported how it ended.
+pub(super) fn all_settled(processes: &[Process]) -> bool {
+    processes.iter().all(|process| {
+        process.exit.is_some()
+            || matches!(
+                process.state(),
+                Some(ProcessState::Done | ProcessState::Failed | ProcessState::Stopped)
+            )
+    })
+}
+
+/// Names the culprit of a failed run.
+///
+/// A process that died without finishing is the culprit. Otherwise, of the
+/// processes reporting a missing input, the blamed peer that does not itself
+/// blame someone else is the root (a dead controller makes the ESC bridge
+/// time out, which makes the plant time out: the controller is named).
+pub(super) fn diagnose(
+    processes: &[Process],
+    recorder: &Recorder,
+    recorded: u64,
+    ticks: u64,
+) -> String {
+    // Crashed: gone without saying how it ended (signal, panic, abort).
+    let dead = processes.iter().find(|process| {
+        process.exit.is_some()
+            && !matches!(
+                process.state(),
+                Some(ProcessState::Done | ProcessState::Failed | ProcessState::Stopped)
+            )
+    });
+    let failures: Vec<(&Process, ReportedFailure)> = processes
+        .iter()
+        .filter_map(|process| reported_failure(process).map(|failure| (process, failure)))
+        .collect();
+    let mut lines = Vec::new();
+    if let Some(process) = dead {
+        lines.push(format!(
+            "{} {} at tick {} of {ticks}",
+            process.role.name(),
+            process.describe_exit(),
+            recorded
+        ));
+    } else {
+        let blamed: Vec<ProcessRole> = failures
+            .iter()
+            .filter_map(|(_, failure)| failure.peer)
+            .collect();
+        let root = blamed
+            .iter()
+            .find(|peer| {
+                !failures
+                    .iter()
+                    .any(|(process, failure)| process.role == **peer && failure.peer.is_some())
+            })
+            .copied()
+            .or_else(|| failures.first().map(|(process, _)| process.role));
+        if let Some(root) = root {
+            lines.push(format!(
+                "{} stalled or failed at tick {recorded} of {ticks}",
+                root.name()
+            ));
+        }
+    }
+    for (process, failure) in &failures {
+        let detail = process
+            .last_log_line()
+            .unwrap_or_else(|| failure.kind.describe().to_string());
+        let peer = failure
+            .peer
+            .map(|peer| format!(" (waiting for {})", peer.name()))
+            .unwrap_or_default();
+        let tick = failure.tick;
+        lines.push(format!(
+            "{} failed at tick {tick}{peer}: {detail}",
+            process.role.name()
+        ));
+    }
+    let [plant, disturbance, command, esc] = recorder.last_ticks();
+    lines.push(format!(
+        "last ticks seen: plant {}, disturbance {}, controller {}, ESC {}",
+        show(plant),
+        show(disturbance),
+        show(command),
+        show(esc)
+    ));
+    lines.join("; ")
+}
+
+pub(super) fn show(tick: Option<u64>) -> String {
+    tick.map_or("-".to_string(), |tick| tick.to_string())
+}
+
+pub(super) fn stall_report(
+    processes: &[Process],
+    recorder: &Recorder,
+    recorded: u64,
+    timeout: Duration,
+) -> String {
+    let [plant, disturbance, command, esc] = recorder.last_ticks();
+    let running: Vec<&str> = processes
+        .iter()
+        .filter(|process| process.exit.is_none())
+        .map(|process| process.role.name())
+        .collect();
+    format!(
+        "the tick chain stopped at tick {recorded} for {} ms with no process reporting why (running: {}); \
+         last ticks seen: plant {}, disturbance {}, controller {}, ESC {}",
+        timeout.as_millis(),
+        running.join(", "),
+        show(plant),
+        show(disturbance),
+        show(command),
+        show(esc)
+    )
+}

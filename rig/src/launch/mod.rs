@@ -1,0 +1,355 @@
+//! `rig run`: the multi-process rig.
+//!
+//! The launcher takes the rig id's lock (an `flock` on
+//! `/dev/shm/quadrig-launcher-<id>.lock`, held for the whole run and released by
+//! the kernel however the launcher ends, `kill -9` included, so two
+//! launchers started at the same instant cannot both pass the in-use check),
+//! cleans what crashed runs of this rig id left behind, opens
+//! every service, spawns `plant-proc`, `disturbance-proc`,
+//! `controller-proc` and `esc-bridge` (each in its own process group, so a
+//! Ctrl-C reaches only the launcher, which then stops them in order), waits
+//! (bounded) until all four report ready with the launcher's configuration
+//! hash, starts them, and records every tick's four messages into the same
+//! `telemetry.csv` and `metrics.json` that `rig sim` writes, plus
+//! `timing.json`.
+//!
+//! Never hang: the launcher polls its children, their health reports and
+//! the recorder's progress every millisecond; a child that dies, a process
+//! that reports a missing input, or a chain that stops advancing ends the
+//! run with a diagnosis naming the culprit and the tick. Remaining children
+//! are told to stop, killed after a grace period, and always reaped (an
+//! unreaped zombie would keep its iceoryx2 node alive).
+//!
+//! With `--can IFACE` the ESC bridge drives DroneCAN ESCs on that interface,
+//! and unless told otherwise the launcher first starts `esc-sim` there (the
+//! emulated ESCs), waits until it is listening, and stops it (SIGTERM, then
+//! SIGKILL) after the four processes.
+
+mod children;
+mod diagnosis;
+mod lock;
+mod recorder;
+mod report;
+mod supervise;
+
+use std::path::{Path, PathBuf};
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::time::Duration;
+
+use iceoryx2::node::NodeState;
+use iceoryx2::prelude::*;
+pub use lock::rig_lock_path;
+pub use report::{EscLinkJson, LatencyJson, ProcessTimingJson, RunTiming};
+use rig_ipc::ipc::{self, RigNode, SUBSCRIBER_BUFFER, Transport};
+use rig_msgs::{Health, ProcessRole, RecorderProgress, RunControl, RunMode, services};
+use serde::Serialize;
+
+use crate::metrics::RunMetrics;
+use crate::rerun_log::{RecorderError, RerunRecorder};
+use crate::resolve::{CanArgs, ResolveError, RunArgs};
+use rig_ipc::handover::HandoverError;
+
+use children::{spawn, start_emulator, stop_and_reap, surface_warnings};
+use lock::lock_rig;
+use recorder::Recorder;
+use supervise::supervise;
+
+/// How long the four processes (and `esc-sim`) get by default to connect
+/// and report ready (`rig run --ready-timeout-s`). It must stay below the
+/// processes' own wait for the start ([`rig_ipc::shell::START_TIMEOUT`]).
+pub const READY_TIMEOUT: Duration = Duration::from_secs(10);
+
+pub(super) static INTERRUPTED: AtomicBool = AtomicBool::new(false);
+
+pub(super) extern "C" fn on_interrupt(_signal: libc::c_int) {
+    INTERRUPTED.store(true, Ordering::SeqCst);
+}
+
+pub(super) fn install_interrupt_handler() {
+    // SAFETY: the handler only stores to an atomic, which is
+    // async-signal-safe; `signal` with a valid function pointer is sound.
+    unsafe {
+        libc::signal(
+            libc::SIGINT,
+            on_interrupt as *const () as libc::sighandler_t,
+        );
+        libc::signal(
+            libc::SIGTERM,
+            on_interrupt as *const () as libc::sighandler_t,
+        );
+    }
+}
+
+/// Why `rig run` failed.
+#[derive(Debug, thiserror::Error)]
+pub enum LaunchError {
+    #[error(transparent)]
+    Resolve(#[from] ResolveError),
+    #[error(transparent)]
+    Ipc(#[from] ipc::IpcError),
+    #[error(
+        "rig id `{rig_id}` is in use: {alive} live iceoryx2 node(s) under prefix {prefix} (another `rig run --rig-id {rig_id}`?)"
+    )]
+    RigInUse {
+        rig_id: String,
+        alive: usize,
+        prefix: String,
+    },
+    #[error(
+        "rig id `{rig_id}` is in use: another launcher holds {} (another `rig run --rig-id {rig_id}`?)",
+        path.display()
+    )]
+    RigLocked { rig_id: String, path: PathBuf },
+    #[error("--no-esc-sim (real ESCs) {0}")]
+    RealEscs(&'static str),
+    #[error("cannot lock rig id `{rig_id}` with {}: {source}", path.display())]
+    Lock {
+        rig_id: String,
+        path: PathBuf,
+        #[source]
+        source: std::io::Error,
+    },
+    #[error("cannot start {process} ({path}): {source}")]
+    Spawn {
+        process: &'static str,
+        path: PathBuf,
+        #[source]
+        source: std::io::Error,
+    },
+    #[error("{missing} did not report ready within {waited_s} s")]
+    NotReady { missing: String, waited_s: u64 },
+    #[error("{process} resolved another configuration (hash {theirs:016x}, launcher {ours:016x})")]
+    ConfigMismatch {
+        process: &'static str,
+        theirs: u64,
+        ours: u64,
+    },
+    #[error("{0}")]
+    Failed(String),
+    #[error("interrupted at tick {tick}; processes stopped, files flushed")]
+    Interrupted { tick: u64 },
+    #[error("cannot write {path}: {source}")]
+    Output {
+        path: PathBuf,
+        #[source]
+        source: std::io::Error,
+    },
+    #[error("the scenario cannot be built: {0}")]
+    Build(#[from] rig_msgs::InvalidField),
+    #[error("cannot hand {process} its run: {source}")]
+    Handover {
+        process: &'static str,
+        #[source]
+        source: HandoverError,
+    },
+}
+
+impl LaunchError {
+    /// Exit code of `rig run`: 2 bad input, 3 output, 4 run failure, 130 Ctrl-C.
+    pub fn exit_code(&self) -> u8 {
+        match self {
+            Self::Resolve(_) | Self::Build(_) | Self::RealEscs(_) => 2,
+            Self::Output { .. } | Self::Handover { .. } => 3,
+            Self::Interrupted { .. } => 130,
+            _ => 4,
+        }
+    }
+}
+
+/// Result of a finished run.
+pub struct RunOutcome {
+    pub metrics: RunMetrics,
+    pub timing: RunTiming,
+}
+
+pub(super) fn rerun_failed(error: RecorderError) -> LaunchError {
+    LaunchError::Failed(format!("recording to Rerun: {error}"))
+}
+
+pub(super) fn output_error(path: &Path) -> impl FnOnce(std::io::Error) -> LaunchError + '_ {
+    move |source| LaunchError::Output {
+        path: path.to_path_buf(),
+        source,
+    }
+}
+
+/// Options of `rig run` beyond the per-process ones.
+pub struct LaunchOptions<'a> {
+    pub args: &'a RunArgs,
+    pub out_dir: &'a Path,
+    /// Write `telemetry.csv` (metrics and timing are always written).
+    pub telemetry: bool,
+    /// Called with the number of recorded ticks as the run progresses.
+    pub progress: Option<&'a mut dyn FnMut(u64)>,
+    /// ESCs on CAN instead of the simulated bank.
+    pub can: Option<&'a CanLaunch>,
+    /// How long the processes get to report ready ([`READY_TIMEOUT`]).
+    pub ready_timeout: Duration,
+    /// Streams every recorded tick to Rerun (finished by the launcher; its
+    /// summary lands in `timing.json` → `rerun`).
+    pub rerun: Option<RerunRecorder>,
+}
+
+/// `rig run --can IFACE` and what goes with it.
+#[derive(Clone, Debug)]
+pub struct CanLaunch {
+    /// Passed to `esc-bridge` (`can.can` is the interface; always set).
+    pub can: CanArgs,
+    /// Start `esc-sim` on the interface (false: real ESCs are on the bus).
+    pub emulator: bool,
+    /// `esc-sim --status-rate-hz` (realtime telemetry rate per ESC).
+    pub status_rate_hz: u32,
+}
+
+/// Launches, runs and reaps the four processes.
+pub fn launch(options: LaunchOptions<'_>) -> Result<RunOutcome, LaunchError> {
+    let run = options.args.resolve()?;
+    if options.can.is_some_and(|can| !can.emulator) {
+        // Real motors keep their own clock: lockstep would wait every tick
+        // for telemetry of motors that never waited for the simulation, and
+        // a slowed run would stretch the bridge's NodeStatus (1 s) and
+        // arming (0.1 s) periods past what real nodes accept.
+        match run.plan.mode {
+            RunMode::Lockstep => {
+                return Err(LaunchError::RealEscs(
+                    "needs --mode realtime: real motors run on their own clock, not in lockstep with the simulation",
+                ));
+            }
+            RunMode::Realtime if run.plan.period_ns != rig_msgs::TICK_PERIOD_NS => {
+                return Err(LaunchError::RealEscs(
+                    "needs --period-us 1000: real ESCs run in real time, and expect NodeStatus every second and arming every 0.1 s",
+                ));
+            }
+            RunMode::Realtime => {}
+        }
+    }
+    let config = ipc::rig_config(&run.plan.rig_id)?;
+    // Held until this function returns, after every child is reaped.
+    let _rig_lock = lock_rig(&run.plan.rig_id)?;
+    let cleaned = ipc::cleanup_dead_nodes(&config)?;
+    if cleaned > 0 {
+        eprintln!(
+            "rig: removed {cleaned} dead iceoryx2 node(s) left by an earlier run of rig id `{}`",
+            run.plan.rig_id
+        );
+    }
+    let mut alive = 0;
+    Node::<Transport>::list(&config, |state| {
+        if let NodeState::Alive(_) = state {
+            alive += 1;
+        }
+        CallbackProgression::Continue
+    })
+    .map_err(|error| ipc::IpcError {
+        action: "list nodes".to_string(),
+        detail: format!("{error:?}"),
+    })?;
+    if alive > 0 {
+        return Err(LaunchError::RigInUse {
+            rig_id: run.plan.rig_id.clone(),
+            alive,
+            prefix: ipc::rig_prefix(&run.plan.rig_id),
+        });
+    }
+
+    std::fs::create_dir_all(options.out_dir).map_err(output_error(options.out_dir))?;
+    let logs_dir = options.out_dir.join("logs");
+    std::fs::create_dir_all(&logs_dir).map_err(output_error(&logs_dir))?;
+
+    let node = RigNode::new(&run.plan.rig_id, ProcessRole::Launcher)?;
+    let mut recorder = Recorder::new(&node)?;
+    let health = node.subscriber::<Health>(services::HEALTH, SUBSCRIBER_BUFFER)?;
+    let control = node.publisher::<RunControl>(services::RUN_CONTROL)?;
+    let progress_out = node.publisher::<RecorderProgress>(services::RECORDER_PROGRESS)?;
+    let inbox = node.inbox(ProcessRole::Launcher)?;
+    let wakers = ProcessRole::PROCESSES
+        .iter()
+        .map(|role| node.waker(*role))
+        .collect::<Result<Vec<_>, _>>()?;
+
+    install_interrupt_handler();
+    let can = options.can.cloned();
+    let interface = can.as_ref().and_then(|can| can.can.can.clone());
+    let mut emulator = match (&can, &interface) {
+        (Some(can), Some(interface)) if can.emulator => Some(start_emulator(
+            &run,
+            options.args,
+            can,
+            interface,
+            &logs_dir,
+            options.ready_timeout,
+        )?),
+        _ => None,
+    };
+    let mut processes = Vec::with_capacity(4);
+    for role in ProcessRole::PROCESSES {
+        let can_setup = can.as_ref().and_then(|can| can.can.to_setup());
+        match spawn(role, &run, can_setup, &logs_dir) {
+            Ok(process) => processes.push(process),
+            Err(error) => {
+                stop_and_reap(&control, &wakers, &mut processes, 0);
+                if let Some(emulator) = emulator.as_mut() {
+                    emulator.stop();
+                }
+                return Err(error);
+            }
+        }
+    }
+
+    let options_out_dir = options.out_dir.to_path_buf();
+    let result = supervise(
+        &run,
+        &mut recorder,
+        &health,
+        &control,
+        &progress_out,
+        &inbox,
+        &wakers,
+        &mut processes,
+        options,
+    );
+    let last_tick = recorder.next_tick;
+    stop_and_reap(&control, &wakers, &mut processes, last_tick);
+    let mut result = result;
+    if let Some(emulator) = emulator.as_mut() {
+        // Exited on its own before being stopped: part of the diagnosis.
+        emulator.poll_exit();
+        let died = emulator.exit.map(|status| {
+            format!(
+                "; esc-sim exited during the run ({status}){}",
+                emulator
+                    .last_log_line()
+                    .map(|line| format!(": {line}"))
+                    .unwrap_or_default()
+            )
+        });
+        emulator.stop();
+        if let (Some(died), Err(LaunchError::Failed(message))) = (died, result.as_mut()) {
+            message.push_str(&died);
+        }
+    }
+    if let (Ok(outcome), Some(interface)) = (result.as_mut(), &interface)
+        && let Some(link) = outcome.timing.esc_link.as_mut()
+    {
+        link.interface = interface.clone();
+    }
+    if let Ok(outcome) = &result {
+        write_json(&options_out_dir.join("timing.json"), &outcome.timing)?;
+    }
+    surface_warnings(&processes);
+    drop((recorder, health, control, progress_out, inbox, wakers, node));
+    // Killed children leave dead nodes behind; clean them now rather than at
+    // the next run of this id.
+    if let Err(error) = ipc::cleanup_dead_nodes(&config) {
+        eprintln!("rig: warning: cleaning up dead iceoryx2 nodes: {error}");
+    }
+    result
+}
+
+pub(super) fn write_json(path: &Path, value: &impl Serialize) -> Result<(), LaunchError> {
+    let json = serde_json::to_string_pretty(value).map_err(|error| LaunchError::Output {
+        path: path.to_path_buf(),
+        source: std::io::Error::other(error),
+    })?;
+    std::fs::write(path, format!("{json}\n")).map_err(output_error(path))
+}

@@ -1,0 +1,74 @@
+//! `timing.json`: the run's timing, per process, and the ESC link.
+
+use serde::Serialize;
+
+use crate::rerun_log::RecordSummary;
+
+/// Everything that ends up in `timing.json`.
+#[derive(Debug, Serialize)]
+pub struct RunTiming {
+    pub mode: &'static str,
+    pub ticks: u64,
+    pub wall_s: f64,
+    pub ticks_per_s: f64,
+    /// Simulated time over wall time, as run.
+    pub real_time_factor: f64,
+    /// Realtime: wall-clock µs between tick releases (`--period-us`; 1000
+    /// is real time). Absent in lockstep.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub period_us: Option<u64>,
+    /// Samples lost between the processes and the recorder (realtime only;
+    /// lockstep applies backpressure and loses nothing).
+    pub recorder_dropped_ticks: u64,
+    pub processes: Vec<ProcessTimingJson>,
+    /// The CAN link's counters at the last recorded tick (runs with `--can`).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub esc_link: Option<EscLinkJson>,
+    /// Ticks sent to Rerun and dropped on the way (runs with `--rerun`;
+    /// drops only in realtime, where the recorder never waits).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub rerun: Option<RecordSummary>,
+}
+
+/// [`rig_msgs::EscLinkStats`] in `timing.json`, with the interface's name.
+#[derive(Debug, Serialize)]
+pub struct EscLinkJson {
+    pub interface: String,
+    #[serde(flatten)]
+    pub counters: rig_msgs::EscLinkStats,
+}
+
+#[derive(Debug, Serialize)]
+pub struct LatencyJson {
+    pub p50_us: f64,
+    pub p99_us: f64,
+    pub p999_us: f64,
+    pub max_us: f64,
+    pub mean_us: f64,
+}
+
+#[derive(Debug, Serialize)]
+pub struct ProcessTimingJson {
+    pub process: &'static str,
+    pub ticks: u64,
+    pub misses: u64,
+    pub grace_misses: u64,
+    /// First tick that missed its deadline (null: none).
+    pub first_miss_tick: Option<u64>,
+    /// Heap allocations inside the process's tick loop (contract: 0).
+    pub loop_allocations: u64,
+    /// Realtime: wake-up minus release; lockstep: time blocked on the chain.
+    pub lateness: LatencyJson,
+    /// From input received to output sent.
+    pub execution: LatencyJson,
+}
+
+pub(super) fn latency_json(report: &rig_msgs::LatencyReport) -> LatencyJson {
+    LatencyJson {
+        p50_us: report.p50_us,
+        p99_us: report.p99_us,
+        p999_us: report.p999_us,
+        max_us: report.max_us,
+        mean_us: report.mean_us,
+    }
+}
