@@ -16,7 +16,7 @@ use crate::resolve::{ResolvedRun, RunArgs};
 use esc_bridge::setup::CanSetup;
 use rig_ipc::handover::{Handover, HandoverError, RunPlan};
 
-use super::{CanLaunch, INTERRUPTED, LaunchError, output_error};
+use super::{CanLaunch, EmulatorStartFailure, INTERRUPTED, LaunchError, output_error};
 
 /// How long stopped children get to exit before they are killed.
 pub(super) const STOP_GRACE: Duration = Duration::from_millis(500);
@@ -166,21 +166,19 @@ pub(super) fn start_emulator(
         emulator.poll_exit();
         let failed = emulator.exit.is_some() || Instant::now() >= deadline;
         if failed || INTERRUPTED.load(Ordering::SeqCst) {
-            let what = match emulator.exit {
-                Some(status) => format!("exited ({status})"),
-                None => format!(
-                    "did not start listening within {} s",
-                    ready_timeout.as_secs()
-                ),
+            let failure = match emulator.exit {
+                Some(status) => EmulatorStartFailure::Exited(status),
+                None => EmulatorStartFailure::NotListening {
+                    waited_s: ready_timeout.as_secs(),
+                },
             };
-            let detail = emulator
-                .last_log_line()
-                .map(|line| format!(": {line}"))
-                .unwrap_or_default();
+            let last_line = emulator.last_log_line();
             emulator.stop();
-            return Err(LaunchError::Failed(format!(
-                "esc-sim on {interface} {what}{detail}"
-            )));
+            return Err(LaunchError::EmulatorStart {
+                interface: interface.to_string(),
+                failure,
+                last_line,
+            });
         }
         std::thread::sleep(Duration::from_millis(5));
     }

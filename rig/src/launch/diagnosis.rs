@@ -16,13 +16,12 @@ pub(super) fn read_health(
     processes: &mut [Process],
 ) -> Result<(), LaunchError> {
     while let Some(report) = ipc::receive(health, "health")? {
-        let role = ProcessRole::from_code(report.process)
-            .map_err(|error| LaunchError::Failed(format!("malformed health report: {error}")))?;
-        ProcessState::from_code(report.state).map_err(|error| {
-            LaunchError::Failed(format!(
-                "malformed health report from {}: {error}",
-                role.name()
-            ))
+        let role = ProcessRole::from_code(report.process).map_err(LaunchError::MalformedHealth)?;
+        ProcessState::from_code(report.state).map_err(|source| {
+            LaunchError::MalformedHealthFrom {
+                process: role.name(),
+                source,
+            }
         })?;
         if let Some(process) = processes.iter_mut().find(|process| process.role == role) {
             process.health = Some(report);
@@ -85,7 +84,7 @@ pub(super) fn diagnose(
     recorder: &Recorder,
     recorded: u64,
     ticks: u64,
-) -> String {
+) -> Diagnosis {
     // Crashed: gone without saying how it ended (signal, panic, abort).
     let dead = processes.iter().find(|process| {
         process.exit.is_some()
@@ -98,14 +97,13 @@ pub(super) fn diagnose(
         .iter()
         .filter_map(|process| reported_failure(process).map(|failure| (process, failure)))
         .collect();
-    let mut lines = Vec::new();
-    if let Some(process) = dead {
-        lines.push(format!(
+    let culprit = if let Some(process) = dead {
+        Some(format!(
             "{} {} at tick {} of {ticks}",
             process.role.name(),
             process.describe_exit(),
             recorded
-        ));
+        ))
     } else {
         let blamed: Vec<ProcessRole> = failures
             .iter()
@@ -120,13 +118,14 @@ pub(super) fn diagnose(
             })
             .copied()
             .or_else(|| failures.first().map(|(process, _)| process.role));
-        if let Some(root) = root {
-            lines.push(format!(
+        root.map(|root| {
+            format!(
                 "{} stalled or failed at tick {recorded} of {ticks}",
                 root.name()
-            ));
-        }
-    }
+            )
+        })
+    };
+    let mut reports = Vec::new();
     for (process, failure) in &failures {
         let detail = process
             .last_log_line()
@@ -136,20 +135,78 @@ pub(super) fn diagnose(
             .map(|peer| format!(" (waiting for {})", peer.name()))
             .unwrap_or_default();
         let tick = failure.tick;
-        lines.push(format!(
+        reports.push(format!(
             "{} failed at tick {tick}{peer}: {detail}",
             process.role.name()
         ));
     }
-    let [plant, disturbance, command, esc] = recorder.last_ticks();
-    lines.push(format!(
+    Diagnosis {
+        culprit,
+        reports,
+        last_ticks: recorder.last_ticks(),
+    }
+}
+
+/// Who failed a run, as [`diagnose`] found it.
+#[derive(Debug)]
+pub struct Diagnosis {
+    /// The culprit and the tick, e.g. `controller-proc was killed by
+    /// signal 9 at tick 812 of 3000`.
+    pub culprit: Option<String>,
+    /// Each failed process's own report, e.g. `esc-bridge failed at tick
+    /// 812 (waiting for controller-proc): …`.
+    pub reports: Vec<String>,
+    /// Newest tick seen per topic (plant, disturbance, command, ESC).
+    pub last_ticks: [Option<u64>; 4],
+}
+
+impl std::fmt::Display for Diagnosis {
+    fn fmt(&self, formatter: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        for part in self.culprit.iter().chain(&self.reports) {
+            write!(formatter, "{part}; ")?;
+        }
+        write_last_ticks(formatter, &self.last_ticks)
+    }
+}
+
+/// The chain stopped advancing and nobody reported why.
+#[derive(Debug)]
+pub struct Stall {
+    /// The first tick not recorded.
+    pub tick: u64,
+    /// How long nothing advanced, ms.
+    pub waited_ms: u128,
+    /// The processes still running.
+    pub running: Vec<&'static str>,
+    /// Newest tick seen per topic (plant, disturbance, command, ESC).
+    pub last_ticks: [Option<u64>; 4],
+}
+
+impl std::fmt::Display for Stall {
+    fn fmt(&self, formatter: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        write!(
+            formatter,
+            "the tick chain stopped at tick {} for {} ms with no process reporting why (running: {}); ",
+            self.tick,
+            self.waited_ms,
+            self.running.join(", ")
+        )?;
+        write_last_ticks(formatter, &self.last_ticks)
+    }
+}
+
+fn write_last_ticks(
+    formatter: &mut std::fmt::Formatter<'_>,
+    [plant, disturbance, command, esc]: &[Option<u64>; 4],
+) -> std::fmt::Result {
+    write!(
+        formatter,
         "last ticks seen: plant {}, disturbance {}, controller {}, ESC {}",
-        show(plant),
-        show(disturbance),
-        show(command),
-        show(esc)
-    ));
-    lines.join("; ")
+        show(*plant),
+        show(*disturbance),
+        show(*command),
+        show(*esc)
+    )
 }
 
 pub(super) fn show(tick: Option<u64>) -> String {
@@ -161,21 +218,15 @@ pub(super) fn stall_report(
     recorder: &Recorder,
     recorded: u64,
     timeout: Duration,
-) -> String {
-    let [plant, disturbance, command, esc] = recorder.last_ticks();
-    let running: Vec<&str> = processes
-        .iter()
-        .filter(|process| process.exit.is_none())
-        .map(|process| process.role.name())
-        .collect();
-    format!(
-        "the tick chain stopped at tick {recorded} for {} ms with no process reporting why (running: {}); \
-         last ticks seen: plant {}, disturbance {}, controller {}, ESC {}",
-        timeout.as_millis(),
-        running.join(", "),
-        show(plant),
-        show(disturbance),
-        show(command),
-        show(esc)
-    )
+) -> Stall {
+    Stall {
+        tick: recorded,
+        waited_ms: timeout.as_millis(),
+        running: processes
+            .iter()
+            .filter(|process| process.exit.is_none())
+            .map(|process| process.role.name())
+            .collect(),
+        last_ticks: recorder.last_ticks(),
+    }
 }

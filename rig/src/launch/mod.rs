@@ -33,6 +33,7 @@ mod report;
 mod supervise;
 
 use std::path::{Path, PathBuf};
+use std::process::ExitStatus;
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::Duration;
 
@@ -41,7 +42,7 @@ use iceoryx2::prelude::*;
 pub use lock::rig_lock_path;
 pub use report::{EscLinkJson, LatencyJson, ProcessTimingJson, RunTiming};
 use rig_ipc::ipc::{self, RigNode, SUBSCRIBER_BUFFER, Transport};
-use rig_msgs::{Health, ProcessRole, RecorderProgress, RunControl, RunMode, services};
+use rig_msgs::{BadCode, Health, ProcessRole, RecorderProgress, RunControl, RunMode, services};
 use serde::Serialize;
 
 use crate::metrics::RunMetrics;
@@ -50,6 +51,7 @@ use crate::resolve::{CanArgs, ResolveError, RunArgs};
 use rig_ipc::handover::HandoverError;
 
 use children::{spawn, start_emulator, stop_and_reap, surface_warnings};
+pub use diagnosis::{Diagnosis, Stall};
 use lock::lock_rig;
 use recorder::Recorder;
 use supervise::supervise;
@@ -124,8 +126,63 @@ pub enum LaunchError {
         theirs: u64,
         ours: u64,
     },
+    #[error(
+        "recorder: messages out of order at tick {tick} (plant {}, disturbance {}, command {}, ESC {}): lockstep must deliver every tick",
+        ticks[0], ticks[1], ticks[2], ticks[3]
+    )]
+    OutOfOrder {
+        tick: u64,
+        /// The tick of the oldest pending plant state, disturbance, command
+        /// and ESC feedback.
+        ticks: [u64; 4],
+    },
+    #[error("recording to Rerun: {0}")]
+    Rerun(#[source] RecorderError),
+    #[error("esc-sim on {interface} {failure}{}", log_suffix(last_line))]
+    EmulatorStart {
+        interface: String,
+        failure: EmulatorStartFailure,
+        last_line: Option<String>,
+    },
+    #[error("{process} failed before the run started{}", log_suffix(last_line))]
+    FailedBeforeStart {
+        process: &'static str,
+        last_line: Option<String>,
+    },
+    #[error("{process} {exit} before the run started{}", log_suffix(last_line))]
+    ExitedBeforeStart {
+        process: &'static str,
+        /// How it ended (`exited with status 2`, `was killed by signal 9`).
+        exit: String,
+        last_line: Option<String>,
+    },
+    #[error("malformed health report: {0}")]
+    MalformedHealth(#[source] BadCode),
+    #[error("malformed health report from {process}: {source}")]
+    MalformedHealthFrom {
+        process: &'static str,
+        #[source]
+        source: BadCode,
+    },
+    #[error("every tick was recorded, but {missing} did not report done within {waited_ms} ms")]
+    NotDone { missing: String, waited_ms: u128 },
+    /// A process died or reported a failure during the run: the diagnosis
+    /// names the culprit and the tick.
     #[error("{0}")]
-    Failed(String),
+    RunFailed(Diagnosis),
+    /// The chain stopped advancing without anyone reporting why.
+    #[error("{0}")]
+    Stalled(Stall),
+    /// The run failed and the ESC emulator had exited during it.
+    #[error(
+        "{run}; esc-sim exited during the run ({status}){}",
+        log_suffix(last_line)
+    )]
+    EmulatorDied {
+        run: Box<LaunchError>,
+        status: ExitStatus,
+        last_line: Option<String>,
+    },
     #[error("interrupted at tick {tick}; processes stopped, files flushed")]
     Interrupted { tick: u64 },
     #[error("cannot write {path}: {source}")]
@@ -144,7 +201,52 @@ pub enum LaunchError {
     },
 }
 
+/// Why `esc-sim` did not come up.
+#[derive(Debug)]
+pub enum EmulatorStartFailure {
+    /// It exited.
+    Exited(ExitStatus),
+    /// It did not print its ready line within this many seconds.
+    NotListening { waited_s: u64 },
+}
+
+impl std::fmt::Display for EmulatorStartFailure {
+    fn fmt(&self, formatter: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        match self {
+            Self::Exited(status) => write!(formatter, "exited ({status})"),
+            Self::NotListening { waited_s } => {
+                write!(formatter, "did not start listening within {waited_s} s")
+            }
+        }
+    }
+}
+
+/// `: <the last line of its log>`, or nothing when the log is empty.
+fn log_suffix(last_line: &Option<String>) -> String {
+    last_line
+        .as_ref()
+        .map(|line| format!(": {line}"))
+        .unwrap_or_default()
+}
+
 impl LaunchError {
+    /// A failure of the run itself (not of its input, output or start-up
+    /// requests): what an exited emulator is worth adding to.
+    fn is_run_failure(&self) -> bool {
+        matches!(
+            self,
+            Self::OutOfOrder { .. }
+                | Self::Rerun(_)
+                | Self::FailedBeforeStart { .. }
+                | Self::ExitedBeforeStart { .. }
+                | Self::MalformedHealth(_)
+                | Self::MalformedHealthFrom { .. }
+                | Self::NotDone { .. }
+                | Self::RunFailed(_)
+                | Self::Stalled(_)
+        )
+    }
+
     /// Exit code of `rig run`: 2 bad input, 3 output, 4 run failure, 130 Ctrl-C.
     pub fn exit_code(&self) -> u8 {
         match self {
@@ -163,7 +265,7 @@ pub struct RunOutcome {
 }
 
 pub(super) fn rerun_failed(error: RecorderError) -> LaunchError {
-    LaunchError::Failed(format!("recording to Rerun: {error}"))
+    LaunchError::Rerun(error)
 }
 
 pub(super) fn output_error(path: &Path) -> impl FnOnce(std::io::Error) -> LaunchError + '_ {
@@ -314,18 +416,19 @@ pub fn launch(options: LaunchOptions<'_>) -> Result<RunOutcome, LaunchError> {
     if let Some(emulator) = emulator.as_mut() {
         // Exited on its own before being stopped: part of the diagnosis.
         emulator.poll_exit();
-        let died = emulator.exit.map(|status| {
-            format!(
-                "; esc-sim exited during the run ({status}){}",
-                emulator
-                    .last_log_line()
-                    .map(|line| format!(": {line}"))
-                    .unwrap_or_default()
-            )
-        });
+        let died = emulator
+            .exit
+            .map(|status| (status, emulator.last_log_line()));
         emulator.stop();
-        if let (Some(died), Err(LaunchError::Failed(message))) = (died, result.as_mut()) {
-            message.push_str(&died);
+        if let Some((status, last_line)) = died {
+            result = result.map_err(|error| match error.is_run_failure() {
+                true => LaunchError::EmulatorDied {
+                    run: Box::new(error),
+                    status,
+                    last_line,
+                },
+                false => error,
+            });
         }
     }
     if let (Ok(outcome), Some(interface)) = (result.as_mut(), &interface)

@@ -126,11 +126,7 @@ impl Recorder {
             }
             match mode {
                 RunMode::Lockstep => {
-                    return Err(LaunchError::Failed(format!(
-                        "recorder: messages out of order at tick {next} (plant {}, disturbance {}, command {}, ESC {}): \
-                         lockstep must deliver every tick",
-                        ticks[0], ticks[1], ticks[2], ticks[3]
-                    )));
+                    return Err(LaunchError::OutOfOrder { tick: next, ticks });
                 }
                 RunMode::Realtime => {
                     // A sample of this tick was lost (queue overflow): skip it.

@@ -135,11 +135,10 @@ pub(super) fn supervise(
                     .filter(|process| process.state() != Some(ProcessState::Done))
                     .map(|process| process.role.name())
                     .collect();
-                return Err(LaunchError::Failed(format!(
-                    "every tick was recorded, but {} did not report done within {} ms",
-                    missing.join(", "),
-                    done_timeout.as_millis()
-                )));
+                return Err(LaunchError::NotDone {
+                    missing: missing.join(", "),
+                    waited_ms: done_timeout.as_millis(),
+                });
             }
         }
         if something_wrong(processes) {
@@ -156,7 +155,7 @@ pub(super) fn supervise(
             if let Some(writer) = telemetry.take() {
                 let _ = writer.finish();
             }
-            return Err(LaunchError::Failed(diagnose(
+            return Err(LaunchError::RunFailed(diagnose(
                 processes, recorder, recorded, ticks,
             )));
         }
@@ -164,7 +163,7 @@ pub(super) fn supervise(
             if let Some(writer) = telemetry.take() {
                 let _ = writer.finish();
             }
-            return Err(LaunchError::Failed(stall_report(
+            return Err(LaunchError::Stalled(stall_report(
                 processes,
                 recorder,
                 recorded,
@@ -223,14 +222,10 @@ fn await_ready(
             .iter()
             .find(|process| reported_failure(process).is_some())
         {
-            return Err(LaunchError::Failed(format!(
-                "{} failed before the run started{}",
-                process.role.name(),
-                process
-                    .last_log_line()
-                    .map(|line| format!(": {line}"))
-                    .unwrap_or_default()
-            )));
+            return Err(LaunchError::FailedBeforeStart {
+                process: process.role.name(),
+                last_line: process.last_log_line(),
+            });
         }
         for process in processes.iter_mut() {
             if let Some(report) = process.health
@@ -243,15 +238,11 @@ fn await_ready(
                 });
             }
             if process.exit.is_some() {
-                return Err(LaunchError::Failed(format!(
-                    "{} {} before the run started{}",
-                    process.role.name(),
-                    process.describe_exit(),
-                    process
-                        .last_log_line()
-                        .map(|line| format!(": {line}"))
-                        .unwrap_or_default()
-                )));
+                return Err(LaunchError::ExitedBeforeStart {
+                    process: process.role.name(),
+                    exit: process.describe_exit(),
+                    last_line: process.last_log_line(),
+                });
             }
         }
         if processes
