@@ -10,7 +10,7 @@
 #    QEMU without KVM boots the newest installed distro kernel (/boot/vmlinuz-*
 #    with a vcan module), the host root filesystem is shared read-only over
 #    9p, and vcan0 is created inside the guest.  See
-#    /work/shared/reference/hil-practice.md section 11 and
+#    docs/can.md, section "vcan on a kernel without CAN support", and
 #    scripts/install-test-deps.sh.
 #
 # Inside the VM:

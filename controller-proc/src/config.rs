@@ -3,7 +3,7 @@
 //!
 //! Tuning is by bandwidth so that the ADRC and the PID baseline can be
 //! compared at the same closed-loop bandwidth ωc (the fair baseline of
-//! `shared/reference/adrc-and-disturbances.md` §4):
+//! `docs/physics.md`, section The PID baselines):
 //! - ADRC: ESO poles at ωo = `observer_bandwidth_ratio`·ωc, NLSEF equal to
 //!   kp = ωc², kd = 2ωc inside its linear zone.
 //! - PID ("pid"): closed-loop poles (s + ωc)³ on the rigid-body model:

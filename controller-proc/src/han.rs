@@ -1,8 +1,8 @@
 //! Han Jingqing's nonlinear functions: `fhan`, `fal` and a zero-safe `sign`.
 //!
 //! `fhan` is the discrete time-optimal synthesis function (classic form,
-//! `shared/reference/adrc-and-disturbances.md` §2.1 form A). Two bugs seen in
-//! public code are avoided on purpose: `sign(0)` is 0 (not 1), and the
+//! `docs/physics.md`, section ADRC). Two bugs seen in public code are
+//! avoided on purpose: `sign(0)` is 0 (not 1), and the
 //! `sign(y)` factor in `a = x2 + (a0 − d)/2 · sign(y)` is present — without
 //! it the tracking differentiator diverges for positive steps only.
 

@@ -3,7 +3,7 @@
 //! Defaults are the paper's Table 1 (m = 1.2 kg, 0.45 m diagonal, g = 9.8,
 //! K1..3 = 0.02, K4..6 = 0.01, I = diag(0.017, 0.017, 0.004)). The paper does
 //! not give rotor constants; the defaults are the consistent set for a
-//! 1.2 kg / 450 mm quad from `shared/reference/adrc-and-disturbances.md` §5.3:
+//! 1.2 kg / 450 mm quad derived in `docs/physics.md`, section Rotor constants:
 //! kf = 5.88e-6 N/(rad/s)², km = 9.4e-8 N·m/(rad/s)² (κ = 0.016 m),
 //! ω_max = 1000 rad/s (thrust-to-weight 2, hover at ≈ 707 rad/s), motor time
 //! constant 20 ms, rotor inertia 3e-5 kg·m² (motor bell plus a 10" prop).

@@ -12,7 +12,7 @@
 //!   sleep (`sleep(period)`) or a re-armed interval (iceoryx2's
 //!   `WaitSet::attach_interval`) starts counting at the wake-up and drifts by
 //!   the loop's run time — measured at +8–20 % slow on this class of machine
-//!   (`shared/reference/hil-practice.md` §10.7, `iceoryx2-and-rerun.md` A9).
+//!   (`docs/architecture.md`, section Pacing).
 //!   Every wait is bounded by construction: it ends at an absolute deadline
 //!   the caller chose. When a release is already past, the wait returns at
 //!   once, so after an overrun the late ticks run back to back until the loop
@@ -21,8 +21,9 @@
 //! * [`LatencyHistogram`] records nanosecond durations into fixed 1 µs bins
 //!   (allocation-free after [`LatencyHistogram::new`], so it can sit inside the
 //!   tick loop) and reports p50/p99/p99.9/max/mean.
-//! * Two durations are measured *separately* per tick (§10.5), because they
-//!   have different causes and different cures:
+//! * Two durations are measured *separately* per tick (`docs/architecture.md`,
+//!   section Lateness and execution), because they have different causes and
+//!   different cures:
 //!   - **release lateness** = wake-up − release: the OS (scheduling class,
 //!     timer slack, other load) woke us late. A stock kernel without
 //!     SCHED_FIFO shows p99 of 1–2.5 ms here; only [`apply`] hygiene or a
@@ -43,7 +44,7 @@
 //!   affinity, timer slack) and returns one warning per request the OS
 //!   refused. It never reports success it did not get: a run that silently
 //!   falls back to SCHED_OTHER while claiming real time is worse than one that
-//!   says so (§10.8).
+//!   says so (`docs/architecture.md`, section Real-time hygiene).
 
 use std::fmt;
 use std::io;

@@ -137,7 +137,8 @@ enum Command {
         #[arg(long, default_value_t = 1000, value_parser = clap::value_parser!(u64).range(1000..=10_000))]
         period_us: u64,
     },
-    /// Compare on every scenario of a folder and regenerate the README's results section.
+    /// Compare on every scenario of a folder; regenerate the README's results
+    /// summary and the detailed results page.
     Report {
         /// Folder of scenario files.
         #[arg(long, default_value = "scenarios")]
@@ -145,9 +146,13 @@ enum Command {
         /// Output folder for per-scenario results and figures.
         #[arg(long, default_value = "results")]
         out: PathBuf,
-        /// README to update between its results markers.
+        /// README to update between its results markers: one summary row per scenario.
         #[arg(long, default_value = "README.md")]
         readme: PathBuf,
+        /// Page to update between its results markers: every controller's
+        /// scores per scenario, with the figures.
+        #[arg(long, default_value = "docs/results.md")]
+        details: PathBuf,
     },
 }
 
@@ -1132,7 +1137,7 @@ fn compare_one(
     Ok(comparison)
 }
 
-fn report(scenarios: &Path, out: &Path, readme: &Path) -> Result<(), Failure> {
+fn report(scenarios: &Path, out: &Path, readme: &Path, details: &Path) -> Result<(), Failure> {
     let files = compare::scenario_files(scenarios)
         .with_context(|| format!("cannot list scenario folder {}", scenarios.display()))
         .map_err(Failure::input)?;
@@ -1142,6 +1147,18 @@ fn report(scenarios: &Path, out: &Path, readme: &Path) -> Result<(), Failure> {
             scenarios.display()
         )));
     }
+    // Both pages are checked before the comparisons run, which take a while.
+    let read_page = |path: &Path| -> Result<String, Failure> {
+        let text = std::fs::read_to_string(path)
+            .with_context(|| format!("cannot read {}", path.display()))
+            .map_err(Failure::input)?;
+        compare::check_section(&text).map_err(|error| {
+            Failure::input(anyhow::Error::new(error).context(path.display().to_string()))
+        })?;
+        Ok(text)
+    };
+    let readme_text = read_page(readme)?;
+    let details_text = read_page(details)?;
     let mut comparisons = Vec::with_capacity(files.len());
     for file in &files {
         let scenario = load(file, None)?;
@@ -1152,19 +1169,40 @@ fn report(scenarios: &Path, out: &Path, readme: &Path) -> Result<(), Failure> {
             &[],
         )?);
     }
-    let figures = out.to_string_lossy().into_owned();
-    let section = compare::results_section(&comparisons, Some(&figures));
-    let text = std::fs::read_to_string(readme)
-        .with_context(|| format!("cannot read {}", readme.display()))
-        .map_err(Failure::input)?;
-    let updated = compare::splice_readme(&text, &section)
-        .map_err(|message| Failure::input(anyhow::anyhow!("{}: {message}", readme.display())))?;
-    std::fs::write(readme, updated)
-        .with_context(|| format!("cannot write {}", readme.display()))
-        .map_err(Failure::output)?;
+    // Links in each page are relative to the page's own folder.
+    let canonical = |path: &Path| {
+        std::fs::canonicalize(path)
+            .with_context(|| format!("cannot resolve {}", path.display()))
+            .map_err(Failure::output)
+    };
+    let folder_of = |page: &Path| canonical(page).map(|page| page.parent().map(Path::to_path_buf));
+    let details_dir = folder_of(details)?.unwrap_or_default();
+    let readme_dir = folder_of(readme)?.unwrap_or_default();
+    let figures = compare::relative_link(&details_dir, &canonical(out)?);
+    let details_link = compare::relative_link(&readme_dir, &canonical(details)?);
+    for (path, text, section) in [
+        (
+            details,
+            &details_text,
+            compare::results_section(&comparisons, Some(&figures)),
+        ),
+        (
+            readme,
+            &readme_text,
+            compare::summary_section(&comparisons, &details_link),
+        ),
+    ] {
+        let updated = compare::splice_section(text, &section).map_err(|error| {
+            Failure::input(anyhow::Error::new(error).context(path.display().to_string()))
+        })?;
+        std::fs::write(path, updated)
+            .with_context(|| format!("cannot write {}", path.display()))
+            .map_err(Failure::output)?;
+    }
     println!(
-        "updated {} with {} scenarios; figures in {}",
+        "updated {} (summary) and {} (details) with {} scenarios; figures in {}",
         readme.display(),
+        details.display(),
         comparisons.len(),
         out.display()
     );
@@ -1218,7 +1256,8 @@ fn execute(command: Command) -> Result<(), Failure> {
             scenarios,
             out,
             readme,
-        } => report(&scenarios, &out, &readme),
+            details,
+        } => report(&scenarios, &out, &readme, &details),
         Command::CanLoad {
             log,
             bitrate,

@@ -1,6 +1,6 @@
 //! `metrics.json`: how well the run went, computed online from every tick.
 //!
-//! Definitions (`shared/reference/adrc-and-disturbances.md` §8), over the
+//! Definitions (`docs/physics.md`, section Metrics), over the
 //! window t ≥ `metrics.start_s`, on the true state at the 1 kHz plant rate:
 //! - attitude error e = reference − actual per axis (yaw wrapped to ±π), the
 //!   reference being what the outer loop commanded;

@@ -5,7 +5,7 @@ use std::path::Path;
 
 use controller_proc::ControllerKind;
 use rig::Scenario;
-use rig::compare::{compare, results_section, scenario_files};
+use rig::compare::{compare, results_section, scenario_files, summary_section};
 use rig::run::{RunOptions, run};
 use rig::sim::Simulation;
 use rig_tests::{scenario_path, workspace_root};
@@ -154,18 +154,29 @@ fn ship_deck_landing_touches_down_gently() {
 }
 
 #[test]
-fn readme_results_are_what_rig_report_generates() {
-    // The README's results section must be regenerated (`rig report`)
-    // whenever a scenario or the code changes what the rig computes.
+fn readme_and_results_page_are_what_rig_report_generates() {
+    // The README's summary and docs/results.md must be regenerated (`rig
+    // report`) whenever a scenario or the code changes what the rig
+    // computes. The links are the ones `rig report` writes with its default
+    // paths: README.md → docs/results.md, docs/results.md → results/.
     let root = workspace_root();
     let mut comparisons = Vec::new();
     for file in scenario_files(&root.join("scenarios")).unwrap() {
         comparisons.push(compare(&Scenario::load(&file).unwrap(), None, None).unwrap());
     }
-    let section = results_section(&comparisons, Some("results"));
-    let readme = std::fs::read_to_string(root.join("README.md")).unwrap();
+    let stale = "stale: run `cargo run --release -p rig -- report`";
+    let details = results_section(&comparisons, Some("../results"));
+    let page = std::fs::read_to_string(root.join("docs/results.md")).unwrap();
     assert!(
-        readme.contains(section.trim_end()),
-        "README.md results are stale: run `cargo run --release -p rig -- report`"
+        page.contains(details.trim_end()),
+        "docs/results.md is {stale}"
     );
+    let summary = summary_section(&comparisons, "docs/results.md");
+    let readme = std::fs::read_to_string(root.join("README.md")).unwrap();
+    assert!(readme.contains(summary.trim_end()), "README.md is {stale}");
+    // One summary row per scenario, each naming its scenario.
+    for comparison in &comparisons {
+        let row = format!("| `{}` |", comparison.scenario.scenario.name);
+        assert!(summary.contains(&row), "no row {row} in {summary}");
+    }
 }

@@ -9,17 +9,21 @@
 //! a 1 kHz loop under a counting allocator. Only candump *parsing* allocates
 //! (it is for tests and tools).
 //!
-//! Layers, bottom up (reference: `shared/reference/dronecan.md`):
+//! Layers, bottom up (`docs/can.md`, section DroneCAN on the wire, whose
+//! subsections are named below, and the primary sources it names):
 //!
 //! - [`CanFrame`]: an extended (29-bit) frame, plus candump `-L` lines.
 //! - [`CanId`], [`NodeId`], [`Priority`], [`TransferId`], [`TailByte`]: the
-//!   DroneCAN addressing carried in the CAN ID and the last data byte (§1.1, §1.2).
-//! - [`TransferCrc`]: CRC-16-CCITT-FALSE seeded with the data type signature (§1.4).
+//!   DroneCAN addressing carried in the CAN ID and the last data byte (CAN ID;
+//!   Tail byte and transfer IDs).
+//! - [`TransferCrc`]: CRC-16-CCITT-FALSE seeded with the data type signature
+//!   (Multi-frame transfers and the CRC).
 //! - [`BitWriter`] / [`BitReader`] and the libcanard float16 routines: the
-//!   v0 serialisation rules (§1.5, §1.7), which differ from Cyphal v1.
-//! - [`Message`] and the message types the bridge speaks (§2).
+//!   v0 serialisation rules (Bit packing; float16), which differ from Cyphal v1.
+//! - [`Message`] and the message types the bridge speaks (Data types).
 //! - [`encode_transfer`] / [`Transmitter`] (segmentation, transfer-ID
-//!   counters) and [`Receiver`] (reassembly with libcanard's rules, §1.3).
+//!   counters) and [`Receiver`] (reassembly with libcanard's rules; Tail byte
+//!   and transfer IDs).
 //!
 //! Bytes that come off the bus are untrusted: every malformed frame or
 //! payload yields an error value, never a panic.
