@@ -12,8 +12,8 @@
 //!   linear zone |e| ≤ δ this is exactly the linear ESO with its triple pole at
 //!   −ωo; outside it the correction grows more slowly than linear (less
 //!   peaking on large transients). The update form and the gains belong
-//!   together (reference §2.4: putting h-absorbed gains into this form makes
-//!   every gain 1000× too small).
+//!   together (`docs/physics.md`, section ADRC: putting h-absorbed gains
+//!   into this form makes every gain 1000× too small).
 //! - The ESO is fed the torque that actually acted over the previous tick,
 //!   not the one that was asked for; otherwise z3 winds up whenever the
 //!   mixer saturates. By default that torque is computed from the rotor

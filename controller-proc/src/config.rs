@@ -86,7 +86,7 @@ impl Default for ControllerConfig {
 #[serde(deny_unknown_fields, default)]
 pub struct AdrcConfig {
     /// ωo/ωc. Default 10. Range [1, 50]. The Euler-discretised ESO needs
-    /// ωo·h ≲ 0.4 at 1 kHz (reference §3.4), checked at validation.
+    /// ωo·h ≲ 0.4 at 1 kHz (`docs/physics.md`, section ADRC), checked at validation.
     pub observer_bandwidth_ratio: f64,
     /// TD speed factor r per axis (roll, pitch, yaw): the largest reference
     /// acceleration, rad/s². Default (400, 400, 100). Range (0, 1e5].

@@ -433,7 +433,7 @@ pub struct HoverTurbulenceConfig {
 ///
 /// The standard defines W20 in knots (15 / 30 / 45 kt); the exact
 /// conversion is used, 7.717 / 15.433 / 23.150 m/s, which the usual
-/// "7.72 / 15.4 / 23.2 m/s" round. The reference's σ table (e.g. σ_u
+/// "7.72 / 15.4 / 23.2 m/s" round. The σ table of `docs/physics.md` (e.g. σ_u
 /// moderate 2.92 m/s at 10 m) is reproduced only with the exact values.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, Serialize, Deserialize)]
 #[serde(rename_all = "snake_case")]

@@ -1,14 +1,15 @@
 //! Ship deck motion: heave, roll and pitch as sums of three sinusoids.
 //!
 //! Each channel is `A·(sin(ω1·t + φ1) + 0.5·sin(1.5·ω1·t + φ2) + 0.25·sin(2·ω1·t + φ3))`
-//! with ω1 = 2π/T (the generator seen in open deck-motion code, reference
-//! §7.2), so its peak is at most 1.75·A. The nine phases are drawn uniformly
-//! on [0, 2π) from the scenario seed's deck stream, so a scenario is
-//! repeatable and different seeds give different (but statistically alike)
-//! motion. Velocities and rates are the analytic time derivatives.
+//! with ω1 = 2π/T (the generator seen in open deck-motion code;
+//! `docs/physics.md`, section Ship deck), so its peak is at most 1.75·A. The
+//! nine phases are drawn uniformly on [0, 2π) from the scenario seed's deck
+//! stream, so a scenario is repeatable and different seeds give different
+//! (but statistically alike) motion. Velocities and rates are the analytic
+//! time derivatives.
 //!
 //! The amplitudes and periods are *representative of a ~50 m vessel*, not
-//! measured data. The reference's sea-state table (§7.1) gives SS3 Hs 0.875 m
+//! measured data. The NATO sea-state table (same section) gives SS3 Hs 0.875 m
 //! Tp 6 s, SS4 Hs 1.875 m Tp 8.5 s, SS5 Hs 3.25 m Tp 11.5 s, and natural
 //! periods roll 8 s, pitch 5 s, heave 6 s for such a vessel; the motion is
 //! taken at the natural periods with fundamental amplitudes:
@@ -19,7 +20,7 @@
 //! | 4 | 0.45 m | 4° | 1.5° |
 //! | 5 | 0.80 m | 7° | 3° |
 //!
-//! Against the recovery limits of §7.3 (roll 5°, pitch 3° significant
+//! Against the recovery limits quoted there (roll 5°, pitch 3° significant
 //! amplitude, deck vertical velocity 2 m/s) SS3 is comfortably within,
 //! SS4 near the roll limit and SS5 beyond it.
 //!

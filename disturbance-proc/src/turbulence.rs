@@ -177,7 +177,7 @@ mod tests {
 
     #[test]
     fn dryden_scales_match_the_reference_table_at_10_m() {
-        // Reference §6.3 table, 10 m: L_w 10 m, L_u = L_v 67.4 m, σ_w 0.77 /
+        // `docs/physics.md` Dryden table, 10 m: L_w 10 m, L_u = L_v 67.4 m, σ_w 0.77 /
         // 1.54 / 2.32 m/s, σ_u = σ_v 1.46 / 2.92 / 4.37 m/s, rounded to the
         // table's last digit. The exact values are 1.457 / 2.915 / 4.372 (W20
         // from 15 / 30 / 45 kt exactly; with the rounded 23.2 m/s severe would

@@ -131,10 +131,9 @@ mod tests {
 
     #[test]
     fn reference_frames_have_their_published_stuffed_lengths() {
-        // dronecan.md §5 gives 141 bits for RawCommand [1000, 2000, 3000,
-        // 4000] and 143 for NodeStatus (uptime 123). We reproduce 141; for
-        // NodeStatus the stuffed stream (13 stuff bits, no run of six equal
-        // bits anywhere) is 144 bits, one more than the reference states.
+        // The frames of `docs/can.md` (Bus load): RawCommand [1000, 2000,
+        // 3000, 4000] stuffs to 141 bits; NodeStatus (uptime 123, node 20)
+        // to 144 (13 stuff bits, no run of six equal bits anywhere).
         let raw = frame(
             0x1F04_060A,
             &[0xE8, 0x0F, 0x40, 0x7B, 0x82, 0xE8, 0x0F, 0xC0],

@@ -560,8 +560,8 @@ fn rust_reassembles_and_reproduces_what_pydronecan_encodes() {
 
 #[test]
 fn float16_ties_and_nan_reach_pydronecan_bit_exactly() {
-    // The §1.7 tie and NaN in one transfer, checked against fixed values
-    // rather than only against the Rust decoder.
+    // The float16 tie and NaN of `docs/can.md` in one transfer, checked
+    // against fixed values rather than only against the Rust decoder.
     let status = EscStatus {
         error_count: 1,
         voltage_v: f32::from_bits(0x3E41_5000),

@@ -1,4 +1,4 @@
-//! The DroneCAN v0 bit stream (reference §1.5).
+//! The DroneCAN v0 bit stream (`docs/can.md`, Bit packing).
 //!
 //! v0 fills each output byte from bit 7 down to bit 0, but a scalar is not
 //! simply written MSB-first: its n-bit two's-complement value is split into
@@ -285,8 +285,9 @@ mod tests {
 
     #[test]
     fn reference_raw_command_walkthrough() {
-        // §3.1: 1000 and 2000 as int14 → E8 0F 40 7…; with only two
-        // commands the low nibble of the fourth byte is padding.
+        // The worked example of `docs/can.md`: 1000 and 2000 as int14 →
+        // E8 0F 40 7…; with only two commands the low nibble of the fourth
+        // byte is padding.
         let mut buffer = [0u8; 4];
         let mut writer = BitWriter::new(&mut buffer);
         writer.write_signed(1000, 14).unwrap();

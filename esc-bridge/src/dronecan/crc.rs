@@ -1,4 +1,4 @@
-//! The multi-frame transfer CRC (reference §1.4).
+//! The multi-frame transfer CRC (`docs/can.md`, Multi-frame transfers and the CRC).
 //!
 //! CRC-16-CCITT-FALSE (poly 0x1021, init 0xFFFF, no reflection, no final
 //! xor) over the data type signature as 8 little-endian bytes followed by
@@ -91,7 +91,7 @@ mod tests {
 
     #[test]
     fn base_crcs_match_the_reference_table() {
-        // Reference §2: (signature, base_crc).
+        // `docs/can.md`, Data types: (signature, base_crc).
         let table = [
             (0x217F_5C87_D7EC_951D, 0xE4B8), // esc.RawCommand
             (0xCE0F_9F62_1CF7_E70B, 0xF8B4), // esc.RPMCommand

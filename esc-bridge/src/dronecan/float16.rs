@@ -3,7 +3,7 @@
 //!
 //! libcanard, libuavcan and pydronecan all use this "magic multiply"
 //! routine, which differs from IEEE round-to-nearest-even (and so from the
-//! `half` crate) in two places (reference §1.7): exact ties round *away from
+//! `half` crate) in two places (`docs/can.md`, float16): exact ties round *away from
 //! zero*, and NaN becomes 0x7FFF. Porting it bit for bit keeps our frames
 //! identical to what the ESC firmware and pydronecan produce.
 
@@ -112,7 +112,7 @@ mod tests {
 
     #[test]
     fn reference_tie_rounds_away_from_zero() {
-        // §1.7: f32 0x3E415000 is exactly halfway between 0x320A and
+        // `docs/can.md`, float16: f32 0x3E415000 is exactly halfway between 0x320A and
         // 0x320B; IEEE (and `half`) would give 0x320A.
         assert_eq!(f32_to_f16_bits(f32::from_bits(0x3E41_5000)), 0x320B);
         assert_eq!(f32_to_f16_bits(f32::from_bits(0xBE41_5000)), 0xB20B);

@@ -1,5 +1,5 @@
 //! DroneCAN addressing: node IDs, priorities, transfer IDs, the 29-bit CAN
-//! ID layouts and the tail byte (reference §1.1–§1.3).
+//! ID layouts and the tail byte (`docs/can.md`, CAN ID; Tail byte and transfer IDs).
 //!
 //! The small integers are newtypes checked at construction, so a `CanId`
 //! built from them always packs into a valid identifier and the transport
@@ -136,7 +136,7 @@ pub enum TransferKind {
     Service,
 }
 
-/// A decoded 29-bit DroneCAN CAN ID (reference §1.1).
+/// A decoded 29-bit DroneCAN CAN ID (`docs/can.md`, CAN ID).
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
 pub enum CanId {
     /// Broadcast from a node with an ID: `prio << 24 | dtid << 8 | src`.
@@ -282,7 +282,7 @@ impl CanId {
     }
 }
 
-/// The last data byte of every frame (reference §1.2).
+/// The last data byte of every frame (`docs/can.md`, Tail byte and transfer IDs).
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
 pub struct TailByte {
     pub start_of_transfer: bool,

@@ -1,4 +1,4 @@
-//! The DroneCAN message types the bridge sends and receives (reference §2),
+//! The DroneCAN message types the bridge sends and receives (`docs/can.md`, Data types),
 //! each with its default data type ID and signature.
 //!
 //! Encoding applies the DSDL `saturated` cast (the v0 default) to every

@@ -1,5 +1,6 @@
 //! Transfers: splitting a payload into frames and putting frames back
-//! together (reference §1.3, §1.4), without allocation.
+//! together (`docs/can.md`: Tail byte and transfer IDs; Multi-frame transfers
+//! and the CRC), without allocation.
 //!
 //! Transmit: a payload of ≤ 7 bytes is one frame. A longer one gets the
 //! signature-seeded transfer CRC prepended (little-endian), the stream is
