@@ -28,46 +28,82 @@ use crate::tick_timing::ProcessTiming;
 /// Why a process stopped before finishing its ticks.
 #[derive(Debug, thiserror::Error)]
 pub enum ProcessError {
+    /// iceoryx2 refused an operation (node, service, port, send, wait).
     #[error(transparent)]
     Ipc(#[from] IpcError),
+    /// An input did not arrive within the input timeout: its producer is
+    /// dead or stalled.
     #[error("no input from {peer} for tick {tick} within {waited_ms} ms ({peer} dead or stalled)", peer = peer.name())]
     InputTimeout {
+        /// The producer waited for.
         peer: ProcessRole,
+        /// The tick whose input is missing.
         tick: u64,
+        /// How long this process waited, ms.
         waited_ms: u64,
     },
+    /// An input carried a stamp this process cannot use (lockstep: any
+    /// other tick; realtime: a tick the producer cannot have reached).
     #[error("input from {peer} stamped tick {received}, expected tick {expected}", peer = peer.name())]
     StaleInput {
+        /// The producer.
         peer: ProcessRole,
+        /// The tick this process was at.
         expected: u64,
+        /// The tick the input was stamped with.
         received: u64,
     },
+    /// The launcher's start names another configuration than the handover
+    /// this process was started on (a process of another run).
     #[error(
-        "launcher runs configuration {launcher:016x}, this process resolved {ours:016x}: same scenario, seed, controller and mode required"
+        "launcher runs configuration {launcher:016x}, this process was handed {ours:016x}: same scenario, seed, controller and mode required"
     )]
-    ConfigMismatch { launcher: u64, ours: u64 },
+    ConfigMismatch {
+        /// The hash in the launcher's start.
+        launcher: u64,
+        /// The hash in this process's handover.
+        ours: u64,
+    },
+    /// No start within [`START_TIMEOUT`] of reporting ready.
     #[error("no start from the launcher within {} s", START_TIMEOUT.as_secs())]
     StartTimeout,
+    /// A peer wrote a code outside its enum into shared memory.
     #[error("malformed message from a peer: {0}")]
     BadPeer(#[from] BadCode),
+    /// The overrun policy's miss limit was reached.
     #[error("{misses} deadline misses by tick {tick} (overrun policy: halt)")]
-    DeadlineMisses { tick: u64, misses: u64 },
+    DeadlineMisses {
+        /// The tick of the miss that reached the limit.
+        tick: u64,
+        /// Misses counted so far (grace window excluded).
+        misses: u64,
+    },
+    /// The monotonic clock or a timed sleep failed.
     #[error(transparent)]
     Clock(#[from] realtime::RealtimeError),
+    /// The handed configuration was refused by the core it builds.
     #[error("the run description cannot be built: {0}")]
     Build(#[from] rig_msgs::InvalidField),
+    /// The ESC side (CAN socket, DroneCAN bridge, a silent ESC) failed.
     #[error("ESC link at tick {tick}: {source}")]
     EscLink {
+        /// The tick being answered.
         tick: u64,
+        /// What failed.
         #[source]
         source: Box<dyn std::error::Error + Send + Sync>,
     },
+    /// The launcher sent `Stop`.
     #[error("stopped by the launcher")]
     Stopped,
+    /// Every tick was done, but the launcher never released the rig.
     #[error(
         "done, but the launcher did not release the rig within {waited_ms} ms (exiting anyway)"
     )]
-    NotReleased { waited_ms: u64 },
+    NotReleased {
+        /// How long this process lingered, ms.
+        waited_ms: u64,
+    },
 }
 
 impl ProcessError {

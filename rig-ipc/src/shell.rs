@@ -55,8 +55,11 @@ const LINGER_MARGIN: Duration = Duration::from_secs(2);
 
 /// A connected process.
 pub struct Shell {
+    /// Which process this is.
     pub role: ProcessRole,
+    /// Its iceoryx2 node, for the process's own ports.
     pub node: RigNode,
+    /// Where its producers' wake-ups arrive.
     pub inbox: Inbox,
     control: Subscriber<Transport, RunControl, ()>,
     health: Publisher<Transport, Health, ()>,
@@ -238,6 +241,8 @@ impl Shell {
         Ok(())
     }
 
+    /// How long an input may be missing before its producer is declared
+    /// dead or stalled.
     pub fn input_timeout(&self) -> Duration {
         self.input_timeout
     }

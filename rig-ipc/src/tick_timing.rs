@@ -37,6 +37,7 @@ pub struct ProcessTiming {
 pub const ALLOCATION_WARMUP_TICKS: u64 = 100;
 
 impl ProcessTiming {
+    /// The timing of `role`'s loop in the run `start` began.
     pub fn new(run: &RunPlan, start: &RunControl, role: ProcessRole) -> Self {
         Self {
             role,
