@@ -16,7 +16,7 @@
 
 use std::fs::File;
 use std::io::BufWriter;
-use std::time::{Duration, Instant, SystemTime, UNIX_EPOCH};
+use std::time::{Duration, SystemTime, UNIX_EPOCH};
 
 use esc_bridge::SimEscBank;
 use esc_bridge::bridge::{BridgeConfig, CanEscBridge};
@@ -28,7 +28,8 @@ use iceoryx2::port::publisher::Publisher;
 use iceoryx2::port::subscriber::Subscriber;
 use rig_ipc::handover::RunPlan;
 use rig_ipc::ipc::{CHAIN_BUFFER, Transport, Waker};
-use rig_ipc::process::{ProcessError, relay_loop, run_process};
+use rig_ipc::pacing::{Lockstep, Pacing, Realtime, Telemetry};
+use rig_ipc::process::{ProcessError, relay_loop, relay_ticks, run_process};
 use rig_ipc::realtime;
 use rig_ipc::shell::Shell;
 use rig_msgs::{
@@ -254,9 +255,27 @@ fn tick_loop(
             interface,
         } => {
             let bus = port.bus();
-            let outcome = bridge_loop(shell, run, start, ports, |command| {
-                answer(bus, bridge, run, shell.input_timeout(), command)
-            });
+            // The one place the mode is looked at: the loop is built for it.
+            let outcome = match run.mode {
+                RunMode::Lockstep => can_ticks(
+                    shell,
+                    run,
+                    start,
+                    &Lockstep::new(run, start),
+                    ports,
+                    bus,
+                    bridge,
+                ),
+                RunMode::Realtime => can_ticks(
+                    shell,
+                    run,
+                    start,
+                    &Realtime::new(run, start),
+                    ports,
+                    bus,
+                    bridge,
+                ),
+            };
             failsafe(bus, bridge);
             port.finish_log();
             let stats = bridge.stats();
@@ -278,11 +297,71 @@ fn tick_loop(
     }
 }
 
-/// One tick through CAN: send command k, collect telemetry, answer.
+/// The bridge's ticks through CAN on `pacing`.
+fn can_ticks<P: Pacing>(
+    shell: &Shell,
+    run: &RunPlan,
+    start: &RunControl,
+    pacing: &P,
+    (commands, output, plant): &Ports,
+    bus: &mut dyn CanBus,
+    bridge: &mut CanEscBridge,
+) -> Result<TimingReport, ProcessError> {
+    relay_ticks(
+        shell,
+        run,
+        start,
+        pacing,
+        ROLE,
+        (commands, ProcessRole::Controller),
+        (output, "ESC feedback"),
+        plant,
+        |command| answer(bus, bridge, pacing, shell.input_timeout(), command),
+    )
+}
+
+/// The telemetry answering one command: the bus and the bridge core.
+struct CanTelemetry<'a> {
+    bus: &'a mut dyn CanBus,
+    bridge: &'a mut CanEscBridge,
+    tick: u64,
+}
+
+impl Telemetry for CanTelemetry<'_> {
+    fn all_in(&self) -> bool {
+        self.bridge.all_fresh()
+    }
+
+    fn receive(&mut self, wait: Duration) -> Result<bool, ProcessError> {
+        let received = self
+            .bus
+            .receive(wait.min(RECEIVE_SLICE))
+            .map_err(link_error(self.tick))?;
+        if let Some(frame) = &received {
+            self.bridge
+                .accept(frame, self.tick, realtime::monotonic_now_ns() / 1000);
+        }
+        Ok(received.is_some())
+    }
+
+    fn missing(&self, waited: Duration) -> ProcessError {
+        let (motor, esc_index) = self.bridge.first_not_fresh().unwrap_or((0, 0));
+        esc_link(self.tick)(CanSideError::Silent {
+            motor: motor + 1,
+            esc_index,
+            tick: self.tick,
+            timeout_ms: waited.as_millis(),
+        })
+    }
+}
+
+/// One tick through CAN: send command k, collect telemetry (as the pacing
+/// says: lockstep until every ESC answered, realtime what has arrived),
+/// answer.
 fn answer(
     bus: &mut dyn CanBus,
     bridge: &mut CanEscBridge,
-    run: &RunPlan,
+    pacing: &impl Pacing,
     timeout: Duration,
     command: &MotorCommand,
 ) -> Result<EscFeedback, ProcessError> {
@@ -295,36 +374,7 @@ fn answer(
         }
         bridge.sent(1);
     }
-    let now_us = || realtime::monotonic_now_ns() / 1000;
-    match run.mode {
-        RunMode::Lockstep => {
-            let deadline = Instant::now() + timeout;
-            while !bridge.all_fresh() {
-                let now = Instant::now();
-                if now >= deadline {
-                    let (motor, esc_index) = bridge.first_not_fresh().unwrap_or((0, 0));
-                    return Err(esc_link(tick)(CanSideError::Silent {
-                        motor: motor + 1,
-                        esc_index,
-                        tick,
-                        timeout_ms: timeout.as_millis(),
-                    }));
-                }
-                if let Some(received) = bus
-                    .receive((deadline - now).min(RECEIVE_SLICE))
-                    .map_err(link_error(tick))?
-                {
-                    bridge.accept(&received, tick, now_us());
-                }
-            }
-        }
-        RunMode::Realtime => {
-            // Take what has arrived; never wait for telemetry in realtime.
-            while let Some(received) = bus.receive(Duration::ZERO).map_err(link_error(tick))? {
-                bridge.accept(&received, tick, now_us());
-            }
-        }
-    }
+    pacing.collect_telemetry(&mut CanTelemetry { bus, bridge, tick }, timeout)?;
     bridge.rx_overflowed(bus.rx_overflow_frames());
     bridge.feedback(tick).map_err(bridge_error(tick))
 }

@@ -11,17 +11,17 @@
 //! not wait) and counts the miss. An input missing for 100 consecutive ticks
 //! (100 ms) means its producer died or stalled: the plant stops and names it.
 
-use std::time::{Duration, Instant};
+use std::time::Instant;
 
 use iceoryx2::port::publisher::Publisher;
 use iceoryx2::port::subscriber::Subscriber;
 use plant_proc::{PlantNode, PlantSetup};
 use rig_ipc::handover::RunPlan;
-use rig_ipc::ipc::{self, CHAIN_BUFFER, RECORD_WINDOW_TICKS};
-use rig_ipc::ipc::{Transport, Waker};
+use rig_ipc::ipc::{self, CHAIN_BUFFER, Transport, Waker};
+use rig_ipc::pacing::{Lockstep, Pacing, Realtime, RecordWindow};
 use rig_ipc::process::{ProcessError, run_process};
-use rig_ipc::realtime::{Pacer, monotonic_now_ns, spin_to_release};
-use rig_ipc::shell::{PLANT_TIMER_MARGIN, Shell};
+use rig_ipc::realtime::monotonic_now_ns;
+use rig_ipc::shell::Shell;
 use rig_ipc::tick_timing::ProcessTiming;
 use rig_msgs::{
     Disturbance, EscFeedback, PlantState, ProcessRole, RecorderProgress, RunMode, Stamp, Stamped,
@@ -68,26 +68,7 @@ impl<T: Stamped + Copy> InputSlot<T> {
         }
         Ok(())
     }
-
-    /// Realtime: the producer is declared dead or stalled when no input of
-    /// its own tick has arrived for the peer timeout (wall time, so a plant
-    /// that is itself catching up does not blame its peers).
-    fn check_alive(&self, tick: u64, timeout: Duration) -> Result<(), ProcessError> {
-        if self.last_fresh.elapsed() >= timeout {
-            return Err(ProcessError::InputTimeout {
-                peer: self.peer,
-                tick,
-                waited_ms: timeout.as_millis() as u64,
-            });
-        }
-        Ok(())
-    }
 }
-
-/// Realtime: a tick whose release has already passed (the plant is catching
-/// up after a stall) still waits this long for its inputs, so the chain can
-/// answer instead of every catch-up tick missing.
-const REALTIME_MIN_INPUT_WAIT: Duration = Duration::from_micros(300);
 
 const ROLE: ProcessRole = ProcessRole::Plant;
 
@@ -101,7 +82,7 @@ struct Built {
     states: Publisher<Transport, PlantState, ()>,
     disturbances: Subscriber<Transport, Disturbance, ()>,
     feedbacks: Subscriber<Transport, EscFeedback, ()>,
-    progress: Subscriber<Transport, RecorderProgress, ()>,
+    window: RecordWindow,
     wake_disturbance: Waker,
     wake_controller: Waker,
 }
@@ -116,9 +97,11 @@ fn setup(shell: &Shell, _run: &RunPlan, setup: PlantSetup) -> Result<Built, Proc
         feedbacks: shell
             .node
             .subscriber::<EscFeedback>(services::ESC_FEEDBACK, CHAIN_BUFFER)?,
-        progress: shell
-            .node
-            .subscriber::<RecorderProgress>(services::RECORDER_PROGRESS, CHAIN_BUFFER)?,
+        window: RecordWindow::new(
+            shell
+                .node
+                .subscriber::<RecorderProgress>(services::RECORDER_PROGRESS, CHAIN_BUFFER)?,
+        ),
         wake_disturbance: shell.node.waker(ProcessRole::Disturbance)?,
         wake_controller: shell.node.waker(ProcessRole::Controller)?,
     })
@@ -130,38 +113,33 @@ fn tick_loop(
     start: &RunControl,
     built: &mut Built,
 ) -> Result<TimingReport, ProcessError> {
+    // The one place the mode is looked at: the loop is built for it.
+    match run.mode {
+        RunMode::Lockstep => plant_ticks(shell, run, start, Lockstep::new(run, start), built),
+        RunMode::Realtime => plant_ticks(shell, run, start, Realtime::new(run, start), built),
+    }
+}
+
+/// The plant's ticks on `pacing`: release, publish state k, collect
+/// disturbance k and ESC feedback k, integrate to k+1.
+fn plant_ticks<P: Pacing>(
+    shell: &Shell,
+    run: &RunPlan,
+    start: &RunControl,
+    mut pacing: P,
+    built: &mut Built,
+) -> Result<TimingReport, ProcessError> {
     let Built {
         plant,
         states,
         disturbances,
         feedbacks,
-        progress,
+        window,
         wake_disturbance,
         wake_controller,
     } = built;
-    let pacer = Pacer::new(start.start_monotonic_ns, run.period_ns);
-    // No margin without a spin budget (see `--spin-us`).
-    let early_ns = if run.spin_us == 0 {
-        0
-    } else {
-        PLANT_TIMER_MARGIN.as_nanos() as u64
-    };
-    let early = Pacer::new(
-        start.start_monotonic_ns.saturating_sub(early_ns),
-        run.period_ns,
-    );
-    let mut timing = ProcessTiming::new(run, start, ROLE);
-    let mut recorded_through: Option<u64> = None;
-    // A producer's silence counts from tick 0's release, not from the start
-    // message (which comes a fixed 50 ms before it): at a slowed period the
-    // peer timeout is only a few periods long.
-    let silent_since = match run.mode {
-        RunMode::Lockstep => Instant::now(),
-        RunMode::Realtime => {
-            Instant::now()
-                + Duration::from_nanos(start.start_monotonic_ns.saturating_sub(monotonic_now_ns()))
-        }
-    };
+    let mut timing = ProcessTiming::new(run, &pacing, ROLE);
+    let silent_since = pacing.silent_since();
     let mut disturbance = InputSlot::<Disturbance>::new(ProcessRole::Disturbance, silent_since);
     let mut feedback = InputSlot::<EscFeedback>::new(ProcessRole::EscBridge, silent_since);
     // The previous tick's execution (its wake-up to the end of the
@@ -169,37 +147,7 @@ fn tick_loop(
     let mut step_ns = 0;
 
     for tick in 0..start.ticks {
-        let release = match run.mode {
-            RunMode::Lockstep => {
-                // Backpressure: stay within the recorder's window.
-                let waiting_since = monotonic_now_ns();
-                let started = Instant::now();
-                let deadline = started + shell.input_timeout();
-                loop {
-                    while let Some(sample) = ipc::receive(progress, "recorder progress")? {
-                        recorded_through = Some(sample.stamp.tick);
-                    }
-                    let allowed = recorded_through
-                        .map_or(RECORD_WINDOW_TICKS, |done| done + 1 + RECORD_WINDOW_TICKS);
-                    if tick < allowed {
-                        break;
-                    }
-                    if Instant::now() >= deadline {
-                        return Err(ProcessError::InputTimeout {
-                            peer: ProcessRole::Launcher,
-                            tick,
-                            waited_ms: shell.input_timeout().as_millis() as u64,
-                        });
-                    }
-                    shell.idle(started, deadline)?;
-                }
-                timing.release(tick, waiting_since)
-            }
-            RunMode::Realtime => {
-                // Sleep until shortly before the release, then spin to it.
-                spin_to_release(&early, &pacer, tick)?.1
-            }
-        };
+        let release = pacing.master_release(shell, tick, window)?;
 
         let mut state = plant.publish();
         state.timing = TickTiming {
@@ -214,17 +162,7 @@ fn tick_loop(
         disturbance.current = None;
         feedback.current = None;
         let started = Instant::now();
-        let deadline = match run.mode {
-            RunMode::Lockstep => started + shell.input_timeout(),
-            RunMode::Realtime => {
-                let until_next_release = Duration::from_nanos(
-                    pacer
-                        .release_ns(tick + 1)
-                        .saturating_sub(monotonic_now_ns()),
-                );
-                started + until_next_release.max(REALTIME_MIN_INPUT_WAIT)
-            }
-        };
+        let deadline = pacing.inputs_until(tick, started);
         loop {
             while let Some(sample) = ipc::receive(disturbances, "disturbance")? {
                 disturbance.offer(sample, tick)?;
@@ -238,36 +176,27 @@ fn tick_loop(
             if Instant::now() >= deadline {
                 break;
             }
-            match run.mode {
-                RunMode::Lockstep => shell.idle(started, deadline)?,
-                // The answer is due within the tick: poll (an inbox wait
-                // would round up to the kernel's clock tick, 1–4 ms).
-                RunMode::Realtime => {
-                    shell.check_stop()?;
-                    std::thread::yield_now();
-                }
-            }
+            pacing.idle_for_inputs(shell, started, deadline)?;
         }
 
         let (disturbance_now, feedback_now) = match (disturbance.current, feedback.current) {
             (Some(d), Some(f)) => (d, f),
             (d, f) => {
-                if run.mode == RunMode::Lockstep {
-                    let missing = if d.is_none() {
-                        disturbance.peer
-                    } else {
-                        feedback.peer
-                    };
-                    return Err(ProcessError::InputTimeout {
-                        peer: missing,
+                // A missing input: the pacing says whether the run stops
+                // (lockstep) or flies on with the last input held
+                // (realtime, until its producer has been silent too long).
+                let timeout = shell.input_timeout();
+                if d.is_none() {
+                    pacing.on_missing_input(
+                        disturbance.peer,
                         tick,
-                        waited_ms: shell.input_timeout().as_millis() as u64,
-                    });
+                        disturbance.last_fresh,
+                        timeout,
+                    )?;
                 }
-                // Realtime miss: integrate with what we have, unless a
-                // producer has been silent for the peer timeout.
-                disturbance.check_alive(tick, shell.input_timeout())?;
-                feedback.check_alive(tick, shell.input_timeout())?;
+                if f.is_none() {
+                    pacing.on_missing_input(feedback.peer, tick, feedback.last_fresh, timeout)?;
+                }
                 let mut d = d.or(disturbance.held).unwrap_or_default();
                 let mut f = f.or(feedback.held).unwrap_or_else(|| EscFeedback {
                     rotor_speed_rad_s: state.rotor_speed_rad_s,

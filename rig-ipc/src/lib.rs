@@ -9,6 +9,7 @@
 pub mod alloc;
 pub mod handover;
 pub mod ipc;
+pub mod pacing;
 pub mod process;
 pub mod realtime;
 pub mod shell;

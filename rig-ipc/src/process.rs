@@ -13,14 +13,15 @@ use iceoryx2::port::publisher::Publisher;
 use iceoryx2::port::subscriber::Subscriber;
 use iceoryx2::prelude::ZeroCopySend;
 use rig_msgs::{
-    BadCode, FailureKind, ProcessRole, ProcessState, RunControl, Stamped, TickTiming, Timed,
-    TimingReport,
+    BadCode, FailureKind, ProcessRole, ProcessState, RunControl, RunMode, Stamped, TickTiming,
+    Timed, TimingReport,
 };
 use serde::Serialize;
 use serde::de::DeserializeOwned;
 
 use crate::handover::{Handover, HandoverError, RunPlan};
 use crate::ipc::{self, IpcError, Transport, Waker};
+use crate::pacing::{Lockstep, Pacing, Realtime};
 use crate::realtime;
 use crate::shell::{START_TIMEOUT, Shell};
 use crate::tick_timing::ProcessTiming;
@@ -132,23 +133,69 @@ pub fn relay_loop<In, Out>(
     run: &RunPlan,
     start: &RunControl,
     role: ProcessRole,
+    input: (&Subscriber<Transport, In, ()>, ProcessRole),
+    output: (&Publisher<Transport, Out, ()>, &str),
+    next: &Waker,
+    compute: impl FnMut(&In) -> Result<Out, ProcessError>,
+) -> Result<TimingReport, ProcessError>
+where
+    In: core::fmt::Debug + ZeroCopySend + Copy + Stamped + 'static,
+    Out: core::fmt::Debug + ZeroCopySend + Copy + Timed + 'static,
+{
+    // The one place the mode is looked at: the loop is built for it.
+    match run.mode {
+        RunMode::Lockstep => relay_ticks(
+            shell,
+            run,
+            start,
+            &Lockstep::new(run, start),
+            role,
+            input,
+            output,
+            next,
+            compute,
+        ),
+        RunMode::Realtime => relay_ticks(
+            shell,
+            run,
+            start,
+            &Realtime::new(run, start),
+            role,
+            input,
+            output,
+            next,
+            compute,
+        ),
+    }
+}
+
+/// [`relay_loop`] on a given pacing (for a process whose `compute` needs
+/// the pacing too, such as the ESC bridge on CAN).
+#[allow(clippy::too_many_arguments)]
+pub fn relay_ticks<P, In, Out>(
+    shell: &Shell,
+    run: &RunPlan,
+    start: &RunControl,
+    pacing: &P,
+    role: ProcessRole,
     (input, peer): (&Subscriber<Transport, In, ()>, ProcessRole),
     (output, what): (&Publisher<Transport, Out, ()>, &str),
     next: &Waker,
     mut compute: impl FnMut(&In) -> Result<Out, ProcessError>,
 ) -> Result<TimingReport, ProcessError>
 where
+    P: Pacing,
     In: core::fmt::Debug + ZeroCopySend + Copy + Stamped + 'static,
     Out: core::fmt::Debug + ZeroCopySend + Copy + Timed + 'static,
 {
-    let mut timing = ProcessTiming::new(run, start, role);
+    let mut timing = ProcessTiming::new(run, pacing, role);
     let mut tick = 0;
     while tick < start.ticks {
         let waiting_since = realtime::monotonic_now_ns();
-        let sample = shell.await_input(input, tick, peer)?;
+        let sample = shell.await_input(input, tick, peer, pacing)?;
         timing.skipped(tick, sample.stamp().tick)?;
         tick = sample.stamp().tick;
-        let release = timing.release(tick, waiting_since);
+        let release = pacing.consumer_release(tick, waiting_since);
         let mut message = compute(&sample)?;
         // One clock read for both the message's timing and the tick's end:
         // in the emulated VM of the vcan tests a read is a syscall on an

@@ -14,15 +14,14 @@ use iceoryx2::port::publisher::Publisher;
 use iceoryx2::port::subscriber::Subscriber;
 use iceoryx2::prelude::ZeroCopySend;
 use rig_msgs::{
-    FailureKind, Health, ProcessRole, ProcessState, RunCommand, RunControl, RunMode, Stamp,
-    Stamped, TimingReport, services,
+    FailureKind, Health, ProcessRole, ProcessState, RunCommand, RunControl, Stamp, Stamped,
+    TimingReport, services,
 };
 
 use crate::handover::RunPlan;
 use crate::ipc::{self, CHAIN_BUFFER, Inbox, IpcError, RigNode, Transport, Waker};
+use crate::pacing::Pacing;
 use crate::process::ProcessError;
-use crate::realtime;
-use crate::tick_timing::release_of;
 
 /// How long a process waits for the launcher's start after reporting ready.
 pub const START_TIMEOUT: Duration = Duration::from_secs(30);
@@ -47,7 +46,7 @@ pub const REALTIME_EARLY_WAKE: Duration = Duration::from_micros(200);
 
 /// Longest single block on the inbox, so a `Stop` is seen promptly even
 /// when no producer notifies.
-const WAIT_SLICE: Duration = Duration::from_millis(20);
+pub(crate) const WAIT_SLICE: Duration = Duration::from_millis(20);
 
 /// How much longer than the launcher's own wait for the last report (the
 /// input timeout plus 1 s) a finished process waits to be released.
@@ -67,14 +66,6 @@ pub struct Shell {
     config_hash: u64,
     input_timeout: Duration,
     spin: Duration,
-    mode: RunMode,
-    /// Realtime: CLOCK_MONOTONIC release of tick 0 (set by the start message).
-    start_ns: std::cell::Cell<u64>,
-    /// Realtime: wall-clock ns between releases.
-    period_ns: u64,
-    /// Ticks in the run (set by the start message): no valid input is stamped
-    /// at or beyond it.
-    ticks: std::cell::Cell<u64>,
 }
 
 impl Shell {
@@ -92,10 +83,6 @@ impl Shell {
             config_hash: run.config_hash,
             input_timeout: run.input_timeout(),
             spin: run.spin(),
-            mode: run.mode,
-            start_ns: std::cell::Cell::new(0),
-            period_ns: run.period_ns,
-            ticks: std::cell::Cell::new(0),
         };
         Ok(shell)
     }
@@ -138,11 +125,7 @@ impl Shell {
                             ours: self.config_hash,
                         });
                     }
-                    RunCommand::Start => {
-                        self.start_ns.set(control.start_monotonic_ns);
-                        self.ticks.set(control.ticks);
-                        return Ok(control);
-                    }
+                    RunCommand::Start => return Ok(control),
                     RunCommand::Stop => return Err(ProcessError::Stopped),
                 }
             }
@@ -202,37 +185,9 @@ impl Shell {
         Ok(())
     }
 
-    /// Realtime variant of [`Self::idle`] for an input of tick `tick`: it
-    /// cannot come before the tick's release, so sleep on the inbox until
-    /// shortly before it, then yield-poll for the spin budget (an event
-    /// wake-up costs tens of µs, a poll ~1 µs), then sleep again.
-    fn idle_realtime(&self, tick: u64, until: Instant) -> Result<(), ProcessError> {
-        let release_ns = release_of(self.start_ns.get(), tick, self.period_ns);
-        let now_ns = realtime::monotonic_now_ns();
-        let spin_ns = self.spin.as_nanos() as u64;
-        // With no spin budget (`--spin-us 0`, e.g. under SCHED_FIFO where
-        // spinning eats the real-time bandwidth) wake at the release and
-        // block on the inbox.
-        let margin_ns = if spin_ns == 0 {
-            0
-        } else {
-            REALTIME_EARLY_WAKE.as_nanos() as u64
-        };
-        let wake_ns = release_ns.saturating_sub(margin_ns);
-        if now_ns < wake_ns {
-            // Nothing can arrive before the release, so sleep on the clock
-            // (µs precision) rather than on the inbox, whose timed wait has
-            // millisecond granularity. At most one tick, so a stop is still
-            // seen promptly.
-            self.check_stop()?;
-            realtime::Pacer::new(wake_ns.min(now_ns + WAIT_SLICE.as_nanos() as u64), 1)
-                .wait_until_release(0)?;
-            return Ok(());
-        }
-        if now_ns < release_ns + spin_ns.max(margin_ns) {
-            std::thread::yield_now();
-            return Ok(());
-        }
+    /// Watches for `Stop`, then blocks on the inbox until something may
+    /// have arrived or `until` passes (at most one slice).
+    pub(crate) fn wait_on_inbox(&self, until: Instant) -> Result<(), ProcessError> {
         self.check_stop()?;
         let now = Instant::now();
         if now < until {
@@ -248,19 +203,21 @@ impl Shell {
     }
 
     /// Waits for the sample of tick `tick` from `peer` (bounded by the input
-    /// timeout). Older samples are skipped.
-    ///
-    /// Lockstep: only tick `tick` is accepted; a newer one means the chain
-    /// broke. Realtime: the chain does not wait for a slow consumer, so after
-    /// a stall the queue may hold later ticks (or have dropped the wanted one):
-    /// the newest sample at or after `tick` is returned and the caller skips
-    /// ahead to its tick, counting the skipped ticks as misses.
-    pub fn await_input<T: core::fmt::Debug + ZeroCopySend + Copy + Stamped + 'static>(
+    /// timeout). Older samples are skipped; `pacing` decides whether a later
+    /// one is taken (realtime: the newest, and the caller skips ahead to its
+    /// tick, counting the skipped ticks as misses) or breaks the chain
+    /// (lockstep).
+    pub fn await_input<T, P>(
         &self,
         subscriber: &Subscriber<Transport, T, ()>,
         tick: u64,
         peer: ProcessRole,
-    ) -> Result<T, ProcessError> {
+        pacing: &P,
+    ) -> Result<T, ProcessError>
+    where
+        T: core::fmt::Debug + ZeroCopySend + Copy + Stamped + 'static,
+        P: Pacing,
+    {
         let started = Instant::now();
         let deadline = started + self.input_timeout;
         let mut newest: Option<T> = None;
@@ -270,30 +227,7 @@ impl Shell {
                 if received < tick {
                     continue;
                 }
-                // A stamp the producer cannot have reached is a broken peer,
-                // not a reason to skip ahead (or to loop for 2^64 ticks).
-                let reachable = match self.mode {
-                    RunMode::Lockstep => self.ticks.get(),
-                    RunMode::Realtime => {
-                        let elapsed_ns =
-                            realtime::monotonic_now_ns().saturating_sub(self.start_ns.get());
-                        (elapsed_ns / self.period_ns + 2).min(self.ticks.get())
-                    }
-                };
-                if received >= reachable {
-                    return Err(ProcessError::StaleInput {
-                        peer,
-                        expected: tick,
-                        received,
-                    });
-                }
-                if received > tick && self.mode == RunMode::Lockstep {
-                    return Err(ProcessError::StaleInput {
-                        peer,
-                        expected: tick,
-                        received,
-                    });
-                }
+                pacing.accept_stamp(peer, tick, received)?;
                 newest = Some(sample);
             }
             if let Some(sample) = newest {
@@ -306,10 +240,7 @@ impl Shell {
                     waited_ms: self.input_timeout.as_millis() as u64,
                 });
             }
-            match self.mode {
-                RunMode::Lockstep => self.idle(started, deadline)?,
-                RunMode::Realtime => self.idle_realtime(tick, deadline)?,
-            }
+            pacing.idle_for_input(self, tick, started, deadline)?;
         }
     }
 }

@@ -2,30 +2,22 @@
 //! misses under the overrun policy, and the steady-state allocation count,
 //! summarised into the wire's [`TimingReport`].
 
-use rig_msgs::{LatencyReport, ProcessRole, RunControl, RunMode, TimingReport};
+use rig_msgs::{LatencyReport, ProcessRole, TimingReport};
 
 use crate::handover::RunPlan;
+use crate::pacing::Pacing;
 use crate::process::ProcessError;
 use crate::realtime::{self, MonitorVerdict, Release, TimingStats, TimingSummary};
 
-/// Realtime release of `tick` (saturating: a nonsense start time from a
-/// peer cannot overflow).
-pub(crate) fn release_of(start_ns: u64, tick: u64, period_ns: u64) -> u64 {
-    start_ns.saturating_add(tick.saturating_mul(period_ns))
-}
-
 /// Per-process timing of the tick loop.
 ///
-/// Release of tick k: realtime, the absolute release t0 + k·period; lockstep,
-/// the moment the process started waiting for tick k's input (so "lateness"
-/// is the time spent blocked on the chain). Execution: from having the input
-/// to handing the output to IPC (relays; the plant: to the end of its
-/// integration step). Deadline misses exist only in realtime.
+/// Releases come from the run's [`Pacing`]. Execution: from having the
+/// input to handing the output to IPC (relays; the plant: to the end of its
+/// integration step). A tick done later than the pacing's deadline after
+/// its release is a miss (lockstep has none).
 pub struct ProcessTiming {
     role: ProcessRole,
-    mode: RunMode,
-    start_ns: u64,
-    period_ns: u64,
+    deadline_ns: u64,
     stats: TimingStats,
     first_miss_tick: Option<u64>,
     /// Process allocation count at tick [`ALLOCATION_WARMUP_TICKS`] (steady
@@ -37,30 +29,14 @@ pub struct ProcessTiming {
 pub const ALLOCATION_WARMUP_TICKS: u64 = 100;
 
 impl ProcessTiming {
-    /// The timing of `role`'s loop in the run `start` began.
-    pub fn new(run: &RunPlan, start: &RunControl, role: ProcessRole) -> Self {
+    /// The timing of `role`'s loop, paced by `pacing`.
+    pub fn new(run: &RunPlan, pacing: &impl Pacing, role: ProcessRole) -> Self {
         Self {
             role,
-            mode: run.mode,
-            start_ns: start.start_monotonic_ns,
-            period_ns: run.period_ns,
+            deadline_ns: pacing.deadline_ns(),
             stats: TimingStats::new(run.overrun(), run.grace_ticks),
             first_miss_tick: None,
             allocations_at_warmup: None,
-        }
-    }
-
-    /// The release of `tick`, observed now (the input has just arrived).
-    pub fn release(&self, tick: u64, waiting_since_ns: u64) -> Release {
-        let woke_ns = realtime::monotonic_now_ns();
-        let release_ns = match self.mode {
-            RunMode::Lockstep => waiting_since_ns,
-            RunMode::Realtime => release_of(self.start_ns, tick, self.period_ns),
-        };
-        Release {
-            release_ns,
-            woke_ns,
-            lateness_ns: woke_ns.saturating_sub(release_ns),
         }
     }
 
@@ -75,11 +51,7 @@ impl ProcessTiming {
             self.allocations_at_warmup = Some(crate::alloc::allocations());
             crate::alloc::trace_from_now();
         }
-        let period_ns = match self.mode {
-            // No deadlines in lockstep.
-            RunMode::Lockstep => u64::MAX / 2,
-            RunMode::Realtime => self.period_ns,
-        };
+        let period_ns = self.deadline_ns;
         if done_ns > release.release_ns.saturating_add(period_ns) {
             self.first_miss_tick.get_or_insert(tick);
         }
