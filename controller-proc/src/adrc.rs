@@ -37,6 +37,8 @@ pub struct TrackingDifferentiator {
 }
 
 impl TrackingDifferentiator {
+    /// A TD with speed factor r = `speed_rad_s2` and filter factor h0 =
+    /// `filter_step_s`, at rest on `initial_rad`.
     pub fn new(speed_rad_s2: f64, filter_step_s: f64, initial_rad: f64) -> Self {
         Self {
             speed_rad_s2,
@@ -46,6 +48,7 @@ impl TrackingDifferentiator {
         }
     }
 
+    /// One `fhan` step of length `dt_s` towards `reference_rad`.
     pub fn update(&mut self, reference_rad: f64, dt_s: f64) {
         let acceleration = fhan(
             self.v1 - reference_rad,
@@ -61,11 +64,17 @@ impl TrackingDifferentiator {
 /// Gains of the third-order ESO.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct EsoGains {
+    /// Gain of the z1 correction β1 = 3ωo, 1/s.
     pub beta1: f64,
+    /// Gain of the z2 correction β2 = 3ωo²·δ^(1−α1).
     pub beta2: f64,
+    /// Gain of the z3 correction β3 = ωo³·δ^(1−α2).
     pub beta3: f64,
+    /// fal exponent α1 of the z2 correction.
     pub alpha1: f64,
+    /// fal exponent α2 of the z3 correction.
     pub alpha2: f64,
+    /// fal linear zone δ, rad.
     pub delta: f64,
     /// Control gain b0 (1/I for a torque input), 1/(kg·m²).
     pub b0: f64,
@@ -105,6 +114,7 @@ pub struct ExtendedStateObserver {
 }
 
 impl ExtendedStateObserver {
+    /// An observer at rest on `measured` (z2 = z3 = 0).
     pub fn new(gains: EsoGains, measured: f64) -> Self {
         Self {
             gains,
@@ -134,13 +144,22 @@ impl ExtendedStateObserver {
 /// Parameters of one ADRC axis.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct AdrcAxisParams {
+    /// Closed-loop bandwidth ωc of the NLSEF, rad/s.
     pub control_bandwidth_rad_s: f64,
+    /// ESO bandwidth ωo, rad/s.
     pub observer_bandwidth_rad_s: f64,
+    /// TD speed factor r: the largest reference acceleration, rad/s².
     pub td_speed_rad_s2: f64,
+    /// TD filter factor h0, s.
     pub td_filter_step_s: f64,
+    /// ESO fal exponents (α1, α2) of the z2 and z3 corrections; 1 = linear.
     pub eso_alpha: [f64; 2],
+    /// ESO fal linear zone δ, rad.
     pub eso_delta: f64,
+    /// NLSEF fal exponents (a3 on the angle error, a4 on the rate error);
+    /// 1 = linear.
     pub nlsef_alpha: [f64; 2],
+    /// NLSEF fal linear zone δ (rad and rad/s).
     pub nlsef_delta: f64,
     /// b0, 1/(kg·m²) for a torque output.
     pub b0: f64,
@@ -152,11 +171,14 @@ pub struct AdrcAxis {
     params: AdrcAxisParams,
     k1: f64,
     k2: f64,
+    /// Tracking differentiator of the attitude reference.
     pub td: TrackingDifferentiator,
+    /// Extended state observer of the measured angle.
     pub eso: ExtendedStateObserver,
 }
 
 impl AdrcAxis {
+    /// An axis with TD and ESO at rest on `initial_measurement`, rad.
     pub fn new(params: AdrcAxisParams, initial_measurement: f64) -> Self {
         let omega = params.control_bandwidth_rad_s;
         let delta = params.nlsef_delta;

@@ -30,6 +30,7 @@ pub enum ControllerKind {
 }
 
 impl ControllerKind {
+    /// Every attitude law, in the order comparisons run them.
     pub const ALL: [ControllerKind; 4] = [Self::Adrc, Self::Ladrc, Self::Pid, Self::PidWeak];
 
     /// Name used on the command line and in file names.
@@ -42,6 +43,7 @@ impl ControllerKind {
         }
     }
 
+    /// True for the ADRC laws (`adrc`, `ladrc`).
     pub fn is_adrc(self) -> bool {
         matches!(self, Self::Adrc | Self::Ladrc)
     }
@@ -56,8 +58,11 @@ pub struct ControllerConfig {
     /// Closed-loop attitude bandwidth ωc per axis (roll, pitch, yaw), rad/s.
     /// Default (12, 12, 6). Range (0, 100].
     pub attitude_bandwidth_rad_s: [f64; 3],
+    /// ADRC options (`[controller.adrc]`).
     pub adrc: AdrcConfig,
+    /// Attitude PID options (`[controller.pid]`).
     pub pid: AttitudePidConfig,
+    /// Outer position loop (`[controller.position]`).
     pub position: PositionConfig,
     /// Inertia the controller assumes (Ixx, Iyy, Izz), kg·m². Default: the
     /// vehicle's true inertia. Set it to model a mismatch (e.g. the plant at
@@ -313,8 +318,12 @@ impl ControllerConfig {
 #[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct VehicleModel {
+    /// Mass, kg (`controller.model_mass_kg`, else the vehicle's).
     pub mass_kg: f64,
+    /// Gravitational acceleration, m/s².
     pub gravity_m_s2: f64,
+    /// Principal moments of inertia (Ixx, Iyy, Izz), kg·m²
+    /// (`controller.model_inertia_kg_m2`, else the vehicle's).
     pub inertia_kg_m2: [f64; 3],
     /// Rotor offset d along body x and y (X layout), m.
     pub rotor_offset_m: f64,
@@ -322,7 +331,9 @@ pub struct VehicleModel {
     pub yaw_moment_arm_m: f64,
     /// kf, N/(rad/s)².
     pub thrust_coefficient: f64,
+    /// Lowest rotor speed the mixer commands, rad/s.
     pub min_speed_rad_s: f64,
+    /// Highest rotor speed the mixer commands, rad/s.
     pub max_speed_rad_s: f64,
 }
 

@@ -7,6 +7,8 @@
 //! torques into rotor speed set-points. [`FlightController::update`] does one
 //! 1 kHz tick from the measured state; time is passed in.
 
+#![warn(missing_docs)]
+
 pub mod adrc;
 pub mod config;
 pub mod han;
@@ -49,7 +51,9 @@ const LANDED_CONFIRM_S: f64 = 0.2;
 /// Everything the controller reads at tick k.
 #[derive(Clone, Copy, Debug)]
 pub struct ControllerInput<'a> {
+    /// Tick k of the plant state being answered.
     pub tick: u64,
+    /// Simulation time of tick k, s ([`tick_time_s`]).
     pub t_s: f64,
     /// Measured (or true, with sensors off) vehicle state.
     pub measured: &'a VehicleState,
@@ -214,6 +218,7 @@ impl FlightController {
         }
     }
 
+    /// The attitude law.
     pub fn kind(&self) -> ControllerKind {
         self.kind
     }

@@ -34,8 +34,11 @@ const ALLOCATION_SIGN: [[f64; 3]; MOTOR_COUNT] = TORQUE_SIGN;
 /// Result of one mixing step.
 #[derive(Clone, Copy, Debug, Default, PartialEq)]
 pub struct MixerOutput {
+    /// Rotor speed set-point per motor, rad/s, within the model's range.
     pub rotor_speed_rad_s: [f64; MOTOR_COUNT],
+    /// Collective thrust of the clamped rotor forces, N.
     pub thrust_achieved_n: f64,
+    /// Body torque of the clamped rotor forces, FLU, N·m.
     pub torque_achieved_body_n_m: [f64; 3],
     /// True when any stage had to cut the request.
     pub saturated: bool,
@@ -52,6 +55,7 @@ pub struct Mixer {
 }
 
 impl Mixer {
+    /// The mixer of the controller's airframe model.
     pub fn new(model: &VehicleModel) -> Self {
         Self {
             rotor_offset_m: model.rotor_offset_m,
@@ -96,6 +100,9 @@ impl Mixer {
         (thrust, torque)
     }
 
+    /// Rotor speeds for collective thrust `thrust_n` (N) and body torque
+    /// `torque_body_n_m` (FLU, N·m), with the saturation priority of the module
+    /// docs.
     pub fn mix(&self, thrust_n: f64, torque_body_n_m: [f64; 3]) -> MixerOutput {
         let (low, high) = (self.min_force_n, self.max_force_n);
         let range = high - low;

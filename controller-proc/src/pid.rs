@@ -8,8 +8,11 @@
 /// Gains and limits of one PID.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct PidGains {
+    /// Proportional gain, output units per error unit.
     pub kp: f64,
+    /// Integral gain, output units per error unit per s.
     pub ki: f64,
+    /// Derivative gain, output units per error-rate unit (error unit/s).
     pub kd: f64,
     /// Time constant of the first-order low-pass on the error rate, s (0 = none).
     pub derivative_filter_s: f64,
@@ -31,6 +34,7 @@ pub struct Pid {
 }
 
 impl Pid {
+    /// A PID with zero integral; the first update seeds the derivative filter.
     pub fn new(gains: PidGains) -> Self {
         Self {
             gains,
@@ -41,14 +45,17 @@ impl Pid {
         }
     }
 
+    /// The gains and limits.
     pub fn gains(&self) -> &PidGains {
         &self.gains
     }
 
+    /// The integral term ∫ ki·e dt, output units.
     pub fn integral(&self) -> f64 {
         self.integral
     }
 
+    /// Clears the integral, the derivative filter and the saturation flag.
     pub fn reset(&mut self) {
         *self = Self::new(self.gains);
     }

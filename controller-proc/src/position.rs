@@ -21,8 +21,11 @@ use crate::reference::Reference;
 /// What the outer loop asks of the inner loop.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct AttitudeTarget {
+    /// Roll reference, rad.
     pub roll_rad: f64,
+    /// Pitch reference, rad (positive: nose down, accelerates forward).
     pub pitch_rad: f64,
+    /// Collective thrust, N (at most the four rotors at full speed).
     pub thrust_n: f64,
 }
 
@@ -39,6 +42,8 @@ pub struct PositionController {
 }
 
 impl PositionController {
+    /// A loop running every `config.divider` ticks of `tick_s`, with the
+    /// model's mass and rotor limits.
     pub fn new(config: &PositionConfig, model: &VehicleModel, tick_s: f64) -> Self {
         let axis = |index: usize| {
             let omega = config.bandwidth_rad_s[index];
@@ -66,6 +71,8 @@ impl PositionController {
         self.axes.iter_mut().for_each(Pid::reset);
     }
 
+    /// One outer-loop step: attitude references and collective thrust that
+    /// track `reference` from the `measured` state.
     pub fn update(&mut self, reference: &Reference, measured: &VehicleState) -> AttitudeTarget {
         let mut acceleration = [0.0; 3];
         for (axis, pid) in self.axes.iter_mut().enumerate() {

@@ -19,16 +19,23 @@ use serde::{Deserialize, Serialize};
 pub enum ReferenceConfig {
     /// Hold one point.
     Hover {
+        /// Point to hold, world frame, m.
         position_world_m: [f64; 3],
+        /// Heading to hold, rad. Default 0. Range [−10, 10].
         #[serde(default)]
         yaw_rad: f64,
     },
     /// Piecewise-constant set-points; before the first one the first is held.
-    Steps { steps: Vec<SetPoint> },
+    Steps {
+        /// The set-points, in time order; at least one.
+        steps: Vec<SetPoint>,
+    },
     /// Helix around a vertical axis (paper Figs. 7–8).
     Helix {
         /// Centre of the circle at the start height, m.
         center_world_m: [f64; 3],
+        /// Radius of the circle, m. The path starts at `center_world_m` + (r, 0, 0).
+        /// Range (0, 1000].
         radius_m: f64,
         /// Angular speed around the axis, rad/s (sign = direction).
         angular_rate_rad_s: f64,
@@ -43,6 +50,8 @@ pub enum ReferenceConfig {
     },
     /// Figure-8 (lemniscate of Gerono) in a horizontal plane.
     FigureEight {
+        /// Centre (crossing point) of the figure, world frame, m; the figure
+        /// lies at its height and starts there.
         center_world_m: [f64; 3],
         /// Half extent along x, m.
         half_length_m: f64,
@@ -50,15 +59,21 @@ pub enum ReferenceConfig {
         half_width_m: f64,
         /// Time for one full figure, s.
         period_s: f64,
+        /// Time the motion starts; the centre is held before it, s. Default 0.
         #[serde(default)]
         start_s: f64,
+        /// Time over which the path speed ramps up from zero, s. Default 2.
         #[serde(default = "default_ramp_s")]
         ramp_s: f64,
     },
     /// Straight legs between waypoints at constant speed, then hold the last.
     Waypoints {
+        /// Corners of the path, world frame, m; at least two.
         waypoints_world_m: Vec<[f64; 3]>,
+        /// Speed along every leg, m/s. Range (0, 50].
         speed_m_s: f64,
+        /// Time the first leg starts; the first waypoint is held before it, s.
+        /// Default 0.
         #[serde(default)]
         start_s: f64,
     },
@@ -81,8 +96,12 @@ fn default_ramp_s() -> f64 {
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct SetPoint {
+    /// Time the set-point takes effect, s; strictly increasing from one
+    /// set-point to the next.
     pub at_s: f64,
+    /// Point to hold, world frame, m.
     pub position_world_m: [f64; 3],
+    /// Heading to hold, rad. Default 0.
     #[serde(default)]
     pub yaw_rad: f64,
 }
@@ -90,9 +109,13 @@ pub struct SetPoint {
 /// The reference at one instant.
 #[derive(Clone, Copy, Debug, Default, PartialEq)]
 pub struct Reference {
+    /// Position, world frame, m.
     pub position_world_m: [f64; 3],
+    /// Velocity feed-forward, world frame, m/s.
     pub velocity_world_m_s: [f64; 3],
+    /// Acceleration feed-forward, world frame, m/s².
     pub acceleration_world_m_s2: [f64; 3],
+    /// Heading, rad (the controller takes the shortest way to it).
     pub yaw_rad: f64,
     /// Deck landing: the descent has reached the deck, motors may stop
     /// once the vehicle is in contact.
@@ -102,6 +125,8 @@ pub struct Reference {
 const POSITION_LIMIT_M: f64 = 1.0e4;
 
 impl ReferenceConfig {
+    /// Checks every field; paths are rooted at `reference` (e.g.
+    /// `reference.steps[2].at_s`).
     pub fn validate(&self) -> Result<(), InvalidField> {
         match self {
             Self::Hover {

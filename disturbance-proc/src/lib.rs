@@ -20,6 +20,7 @@
 //! Frames: world X forward, Y left, Z up; body FLU. Units are in every field
 //! name.
 
+#![warn(missing_docs)]
 #![cfg_attr(not(test), forbid(unsafe_code))]
 
 pub mod config;
@@ -88,6 +89,11 @@ pub struct DisturbanceModel {
 }
 
 impl DisturbanceModel {
+    /// The model of a resolved setup, on the rig's 1 ms tick.
+    pub fn from_setup(setup: &DisturbanceSetup) -> Result<Self, InvalidField> {
+        Self::new(&setup.disturbance, setup.seed, rig_msgs::TICK_PERIOD_S)
+    }
+
     /// Validates `config` (returns the first [`InvalidField`], with dotted
     /// paths rooted at `disturbance`, e.g. `disturbance.events[1].duration_s`;
     /// a bad `dt_s` is reported as `dt_s`) and builds every generator.
@@ -97,11 +103,6 @@ impl DisturbanceModel {
     /// the `noise` module: event i uses index i of `disturbance.events`,
     /// turbulence uses one stream per axis, the deck one stream for its
     /// phases.
-    /// The model of a resolved setup, on the rig's 1 ms tick.
-    pub fn from_setup(setup: &DisturbanceSetup) -> Result<Self, InvalidField> {
-        Self::new(&setup.disturbance, setup.seed, rig_msgs::TICK_PERIOD_S)
-    }
-
     pub fn new(config: &DisturbanceConfig, seed: u64, dt_s: f64) -> Result<Self, InvalidField> {
         config.validate(dt_s)?;
         Ok(Self {

@@ -39,17 +39,35 @@ pub enum EscMapError {
     #[error(
         "ESC map {given:?}: expected {MOTOR_COUNT} comma-separated ESC indices (0..={MAX_ESC_INDEX}), one per motor in motor order 1..{MOTOR_COUNT}, e.g. 0,1,2,3"
     )]
-    Shape { given: String },
+    /// Not exactly one comma-separated index per motor.
+    Shape {
+        /// The map as given.
+        given: String,
+    },
     #[error("ESC map {given:?}: index {index} is out of range 0..={MAX_ESC_INDEX}")]
-    OutOfRange { given: String, index: String },
+    /// An index that is not a number in 0..=[`MAX_ESC_INDEX`].
+    OutOfRange {
+        /// The map as given.
+        given: String,
+        /// The offending index, as written.
+        index: String,
+    },
     #[error("ESC map {given:?}: ESC index {index} is given to two motors")]
-    Duplicate { given: String, index: u8 },
+    /// Two motors on the same ESC index.
+    Duplicate {
+        /// The map as given.
+        given: String,
+        /// The repeated ESC index.
+        index: u8,
+    },
 }
 
 impl EscMap {
     /// Motor i on ESC index i.
     pub const IDENTITY: Self = Self([0, 1, 2, 3]);
 
+    /// The map motor i → ESC index `indices[i]`; refuses an index above
+    /// [`MAX_ESC_INDEX`] or one used twice.
     pub fn new(indices: [u8; MOTOR_COUNT]) -> Result<Self, EscMapError> {
         let given = format!("{indices:?}");
         for (position, index) in indices.iter().enumerate() {
@@ -118,6 +136,7 @@ impl std::fmt::Display for EscMap {
 pub struct BridgeConfig {
     /// The bridge's own DroneCAN node id (ArduPilot's default is 10).
     pub node_id: NodeId,
+    /// Which RawCommand slot drives each motor.
     pub esc_map: EscMap,
     /// Rotor speed that RawCommand 8191 stands for, rad/s (the scaling of
     /// [`speed_to_raw`], identical to the simulated bank's).
@@ -145,16 +164,29 @@ pub const ARMING_PERIOD_TICKS: u64 = 100;
 /// What stops the bridge.
 #[derive(Debug, thiserror::Error)]
 pub enum BridgeError {
+    /// A message could not be serialised or segmented, or the tick's
+    /// frames would exceed [`MAX_FRAMES_PER_TICK`].
     #[error("cannot encode {what}: {detail}")]
-    Encode { what: &'static str, detail: String },
+    Encode {
+        /// What was being encoded, e.g. `RawCommand`.
+        what: &'static str,
+        /// The underlying error.
+        detail: String,
+    },
+    /// An ESC's telemetry is older than `offline_after_ticks`: the plant has
+    /// no rotor speed for that motor.
     #[error(
         "ESC of motor {motor} (ESC index {esc_index}) offline: no esc.Status for {silent_ticks} ticks (limit {limit_ticks})",
         motor = motor + 1
     )]
     EscOffline {
+        /// The motor, 0-based (the message shows it 1-based).
         motor: usize,
+        /// Its RawCommand slot.
         esc_index: u8,
+        /// Ticks since its last esc.Status (since the start if none came).
         silent_ticks: u64,
+        /// `offline_after_ticks`.
         limit_ticks: u64,
     },
 }
@@ -204,14 +236,17 @@ impl FrameBatch {
         Ok(())
     }
 
+    /// The frames, in send order.
     pub fn iter(&self) -> impl Iterator<Item = &CanFrame> {
         self.frames[..self.len].iter().flatten()
     }
 
+    /// Number of frames.
     pub fn len(&self) -> usize {
         self.len
     }
 
+    /// True when the tick sends nothing.
     pub fn is_empty(&self) -> bool {
         self.len == 0
     }
@@ -236,6 +271,8 @@ fn encode_error(what: &'static str) -> impl Fn(crate::dronecan::EncodeError) -> 
 }
 
 impl CanEscBridge {
+    /// A bridge with no telemetry yet, listening for esc.Status and
+    /// NodeStatus; the first command also sends SafetyState and ArmingStatus.
     pub fn new(config: BridgeConfig) -> Self {
         Self {
             transmitter: Transmitter::new(config.node_id),
@@ -251,10 +288,12 @@ impl CanEscBridge {
         }
     }
 
+    /// The configuration the bridge was built with.
     pub fn config(&self) -> &BridgeConfig {
         &self.config
     }
 
+    /// Link counters so far (what every [`EscFeedback`] carries).
     pub fn stats(&self) -> &EscLinkStats {
         &self.stats
     }

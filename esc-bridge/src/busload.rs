@@ -87,7 +87,9 @@ pub fn worst_case_frame_bits(data_len: usize) -> u32 {
 /// Bus load of a frame log over its duration.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct BusLoad {
+    /// Frames in the log.
     pub frames: usize,
+    /// Time from the first frame to the last, s.
     pub duration_s: f64,
     /// Fraction of the bus's bit times used, with exact stuffing.
     pub exact: f64,

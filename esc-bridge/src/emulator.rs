@@ -46,6 +46,8 @@ pub struct EmulatorConfig {
     pub esc_count: usize,
     /// Node id of ESC index 0; ESC i is `first_node_id + i`.
     pub first_node_id: u8,
+    /// Motor limits and time constant (the scenario's, as the simulated bank
+    /// uses).
     pub motor: MotorParams,
     /// Rotor speed at start-up, rad/s (the scenario's initial speed).
     pub initial_speed_rad_s: f64,
@@ -65,12 +67,23 @@ pub struct EmulatorConfig {
 /// Why a configuration was refused.
 #[derive(Debug, PartialEq, Eq, thiserror::Error)]
 pub enum EmulatorConfigError {
+    /// `esc_count` outside 1..=20 (the RawCommand slots).
     #[error("ESC count {0} is out of range 1..=20")]
     EscCount(usize),
+    /// The node IDs `first_node_id..first_node_id + esc_count` leave 1..=127.
     #[error("node ids {first}..={last} must lie in 1..=127")]
-    NodeIds { first: u8, last: usize },
+    NodeIds {
+        /// `first_node_id`.
+        first: u8,
+        /// Node ID the last ESC would get.
+        last: usize,
+    },
+    /// `status_period_ticks` or `command_timeout_ticks` is 0.
     #[error("{what} must be at least 1 tick")]
-    ZeroPeriod { what: &'static str },
+    ZeroPeriod {
+        /// Which setting, e.g. `the status period`.
+        what: &'static str,
+    },
 }
 
 struct EmulatedEsc {
@@ -88,9 +101,16 @@ struct EmulatedEsc {
 /// Counters of what the emulator saw.
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
 pub struct EmulatorStats {
+    /// Complete RawCommand transfers decoded.
     pub commands: u64,
+    /// Times the last command aged past `command_timeout_ticks`.
     pub command_timeouts: u64,
+    /// Frames that could not be used: foreign frames, frames the receiver
+    /// refused (bad CAN ID, other data types, sequence or CRC errors) and
+    /// payloads that do not decode.
     pub rejected_frames: u64,
+    /// Complete transfers of an accepted type the emulator does not act on
+    /// (NodeStatus).
     pub ignored_transfers: u64,
 }
 
@@ -123,6 +143,9 @@ pub enum Event {
 }
 
 impl EscEmulator {
+    /// The ESC nodes of `config`, motors at the initial speed and disarmed;
+    /// refuses an ESC count outside 1..=20, node IDs outside 1..=127 and a
+    /// zero status period or command timeout.
     pub fn new(config: EmulatorConfig) -> Result<Self, EmulatorConfigError> {
         if !(1..=20).contains(&config.esc_count) {
             return Err(EmulatorConfigError::EscCount(config.esc_count));
@@ -182,6 +205,7 @@ impl EscEmulator {
         })
     }
 
+    /// What the emulator saw so far.
     pub fn stats(&self) -> &EmulatorStats {
         &self.stats
     }
@@ -395,6 +419,7 @@ impl EscEmulator {
         false
     }
 
+    /// True from a command timeout until the next RawCommand.
     pub fn is_timed_out(&self) -> bool {
         self.timed_out
     }

@@ -13,6 +13,8 @@
 //! - [`busload`]: bit times per frame and bus load of a frame log.
 //! - [`setup`]: the resolved configuration the `esc-bridge` process gets.
 
+#![warn(missing_docs)]
+
 pub mod bridge;
 pub mod busload;
 pub mod dronecan;

@@ -19,16 +19,30 @@ use crate::dronecan::CanFrame;
 /// What a CAN backend can fail with.
 #[derive(Debug, thiserror::Error)]
 pub enum LinkError {
+    /// A socket call failed: opening or configuring the socket, sending,
+    /// receiving or waiting.
     #[error("CAN interface {interface}: {what}: {source}")]
     Io {
+        /// The interface, e.g. `can0`.
         interface: String,
+        /// What was being done, e.g. `cannot send a frame`.
         what: &'static str,
+        /// The OS error.
         source: std::io::Error,
     },
+    /// The kernel's transmit queue stayed full (`ENOBUFS`/`EAGAIN`) for the
+    /// whole retry window: the controller cannot get frames onto the bus.
     #[error(
         "CAN interface {interface}: transmit queue full for {waited_us} µs (bus off or no ACK?)"
     )]
-    TransmitQueueFull { interface: String, waited_us: u64 },
+    TransmitQueueFull {
+        /// The interface.
+        interface: String,
+        /// How long the send retried, µs.
+        waited_us: u64,
+    },
+    /// The other end of the link went away. No backend in this crate
+    /// returns it at present.
     #[error("CAN peer disconnected")]
     Disconnected,
 }
@@ -49,7 +63,9 @@ pub enum ForeignFrame {
 /// One frame from the bus.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub enum Received {
+    /// An extended (29-bit) data frame, the only kind DroneCAN uses.
     Frame(CanFrame),
+    /// Anything else the bus delivered, for the caller to count.
     Foreign(ForeignFrame),
 }
 
@@ -142,6 +158,7 @@ pub struct CanLog<W: Write> {
 }
 
 impl<W: Write> CanLog<W> {
+    /// A log writing to `out`, naming `interface` on every line.
     pub fn new(out: W, interface: &str) -> Self {
         Self {
             out,
@@ -158,6 +175,7 @@ impl<W: Write> CanLog<W> {
         )
     }
 
+    /// Flushes the writer.
     pub fn flush(&mut self) -> std::io::Result<()> {
         self.out.flush()
     }
@@ -166,6 +184,7 @@ impl<W: Write> CanLog<W> {
 /// A bus that also logs every frame through a [`CanLog`]. The clock is
 /// passed in so this stays free of wall-clock reads in tests.
 pub struct LoggedBus<B: CanBus, W: Write, C: FnMut() -> f64> {
+    /// The bus frames go to and come from.
     pub bus: B,
     log: CanLog<W>,
     clock: C,
@@ -174,6 +193,8 @@ pub struct LoggedBus<B: CanBus, W: Write, C: FnMut() -> f64> {
 }
 
 impl<B: CanBus, W: Write, C: FnMut() -> f64> LoggedBus<B, W, C> {
+    /// `bus`, logging to `out`; `clock` gives each frame's timestamp (Unix
+    /// seconds).
     pub fn new(bus: B, out: W, clock: C) -> Self {
         let log = CanLog::new(out, bus.interface());
         Self {
@@ -193,6 +214,7 @@ impl<B: CanBus, W: Write, C: FnMut() -> f64> LoggedBus<B, W, C> {
         }
     }
 
+    /// Flushes the log.
     pub fn flush(&mut self) -> std::io::Result<()> {
         self.log.flush()
     }

@@ -37,7 +37,9 @@ pub fn raw_to_speed(raw: i16, min_speed_rad_s: f64, max_speed_rad_s: f64) -> f64
 #[derive(Clone, Copy, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct MotorParams {
+    /// Idle speed held while the command is above zero, rad/s.
     pub min_speed_rad_s: f64,
+    /// Speed RawCommand 8191 stands for, rad/s.
     pub max_speed_rad_s: f64,
     /// First-order time constant of rotor speed, s (0 = instantaneous).
     pub time_constant_s: f64,
@@ -81,6 +83,7 @@ pub struct Motor {
 }
 
 impl Motor {
+    /// A motor at `initial_speed_rad_s`, stepped every `dt_s`.
     pub fn new(params: MotorParams, initial_speed_rad_s: f64, dt_s: f64) -> Self {
         let (decay, mean_decay) = if params.time_constant_s > 0.0 {
             let decay = (-dt_s / params.time_constant_s).exp();
@@ -101,6 +104,7 @@ impl Motor {
         self.speed_rad_s
     }
 
+    /// Limits and time constant.
     pub fn params(&self) -> &MotorParams {
         &self.params
     }

@@ -30,6 +30,8 @@ const CONTROL_BYTES: usize = 64;
 #[repr(C, align(8))]
 struct ControlBuffer([u8; CONTROL_BYTES]);
 
+/// A raw CAN socket bound to one interface, with error frames on and own
+/// frames off (see the module docs).
 pub struct SocketCanBus {
     socket: CanSocket,
     interface: String,

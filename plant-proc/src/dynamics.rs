@@ -81,9 +81,13 @@ pub fn quaternion_to_euler_rpy(attitude: &Quaternion<f64>) -> [f64; 3] {
 /// Time derivative of [`RigidBodyState`].
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct StateDerivative {
+    /// Rate of change of the position: the CG velocity, world frame, m/s.
     pub velocity_world_m_s: Vector3<f64>,
+    /// CG acceleration, gravity included, world frame, m/s².
     pub acceleration_world_m_s2: Vector3<f64>,
+    /// Quaternion rate q̇ = ½·q ⊗ (0, p, q, r), 1/s.
     pub attitude_rate: Quaternion<f64>,
+    /// Body angular acceleration (ṗ, q̇, ṙ), FLU body frame, rad/s².
     pub angular_acceleration_rad_s2: Vector3<f64>,
     /// Non-gravitational acceleration in the body frame (what an ideal
     /// accelerometer reads), m/s².
@@ -131,6 +135,8 @@ pub struct RigidBodyModel {
 }
 
 impl RigidBodyModel {
+    /// The model of `params` (not validated here; [`crate::Quadrotor::new`]
+    /// validates).
     pub fn new(params: &VehicleParams) -> Self {
         let half_rho = 0.5 * params.air_density_kg_m3;
         Self {
@@ -173,14 +179,17 @@ impl RigidBodyModel {
         }
     }
 
+    /// Total mass, kg.
     pub fn mass_kg(&self) -> f64 {
         self.mass_kg
     }
 
+    /// Gravitational acceleration, m/s² (acts along world −z).
     pub fn gravity_m_s2(&self) -> f64 {
         self.gravity_m_s2
     }
 
+    /// Principal moments of inertia (Ixx, Iyy, Izz), body frame, kg·m².
     pub fn inertia_kg_m2(&self) -> Vector3<f64> {
         self.inertia_kg_m2
     }

@@ -12,6 +12,8 @@
 //! bounce), and while pressed against it the vehicle neither slides nor
 //! rotates about its roll and pitch axes (landing gear friction).
 
+#![warn(missing_docs)]
+
 pub mod dynamics;
 pub mod node;
 pub mod params;
@@ -53,6 +55,9 @@ impl Default for InitialState {
 }
 
 impl InitialState {
+    /// Checks every field; paths are rooted at `initial`. Position ±1e4 m,
+    /// velocity ±100 m/s, roll and yaw ±3.2 rad, pitch ±1.5 rad, body rates
+    /// ±50 rad/s.
     pub fn validate(&self) -> Result<(), InvalidField> {
         check_range_each(
             "initial.position_world_m",
@@ -93,6 +98,8 @@ impl InitialState {
         Ok(())
     }
 
+    /// The rigid-body state: the attitude quaternion is built from the ZYX
+    /// Euler angles.
     pub fn to_state(&self) -> RigidBodyState {
         let [roll, pitch, yaw] = self.attitude_rpy_rad;
         RigidBodyState {
@@ -116,7 +123,9 @@ pub struct SurfaceSample {
 /// Everything the plant needs for one step.
 #[derive(Clone, Copy, Debug, Default, PartialEq)]
 pub struct StepInputs {
+    /// Rotor speeds, wind and external force/torque, held over the step.
     pub forces: ForceInputs,
+    /// Ground or deck under the vehicle, for the contact model.
     pub surface: SurfaceSample,
 }
 
@@ -173,10 +182,12 @@ impl Quadrotor {
         })
     }
 
+    /// The rigid-body model (constants from the vehicle parameters).
     pub fn model(&self) -> &RigidBodyModel {
         &self.model
     }
 
+    /// The current true rigid-body state.
     pub fn rigid_body(&self) -> &RigidBodyState {
         &self.state
     }
@@ -186,10 +197,13 @@ impl Quadrotor {
         self.state = state;
     }
 
+    /// Contact flags after the last step (all clear before the first).
     pub fn contact(&self) -> ContactState {
         self.contact
     }
 
+    /// Rotor speeds the last step was integrated with, rad/s (before the
+    /// first step: hover speed).
     pub fn rotor_speed_rad_s(&self) -> [f64; MOTOR_COUNT] {
         self.rotor_speed_rad_s
     }

@@ -25,8 +25,11 @@ use serde::{Deserialize, Serialize};
 #[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
 #[error("plant at tick {expected} received {input} stamped tick {received}")]
 pub struct StaleInput {
+    /// Which input was refused: `disturbance` or `ESC feedback`.
     pub input: &'static str,
+    /// The tick the plant is integrating from.
     pub expected: u64,
+    /// The tick the input was stamped with.
     pub received: u64,
 }
 
@@ -57,6 +60,8 @@ pub struct PlantNode {
 }
 
 impl PlantNode {
+    /// A node at tick 0; `substeps` RK4 substeps per tick (1..=100). Fails
+    /// when a parameter is out of range.
     pub fn new(
         params: &VehicleParams,
         initial: &InitialState,
@@ -84,10 +89,12 @@ impl PlantNode {
         )
     }
 
+    /// The tick of the next [`Self::publish`]: the number of steps taken.
     pub fn tick(&self) -> u64 {
         self.tick
     }
 
+    /// The simulated vehicle.
     pub fn quadrotor(&self) -> &Quadrotor {
         &self.quadrotor
     }

@@ -40,6 +40,7 @@ pub struct VehicleParams {
     pub rotational_drag_n_m_per_rad_s: [f64; 3],
     /// Height of the CG above the landing gear's contact points, m. Default 0.1.
     pub landing_gear_height_m: f64,
+    /// Rotor and motor constants (`[vehicle.rotor]`).
     pub rotor: RotorParams,
 }
 

@@ -35,6 +35,8 @@ pub struct SensorParams {
 }
 
 impl SensorParams {
+    /// Checks every field against the ranges in the field docs; paths are
+    /// rooted at `sensors`.
     pub fn validate(&self) -> Result<(), InvalidField> {
         check_range(
             "sensors.gyro_noise_std_rad_s",
@@ -80,6 +82,8 @@ pub struct SensorModel {
 }
 
 impl SensorModel {
+    /// The model of `params`, its noise stream keyed from `scenario_seed`
+    /// ([`tags::SENSORS`], index 0). Does not validate `params`.
     pub fn new(params: &SensorParams, scenario_seed: u64) -> Self {
         Self {
             params: params.clone(),

@@ -20,6 +20,7 @@ pub struct InvalidField {
 }
 
 impl InvalidField {
+    /// The error for `field`; `value` is rendered with `{:?}`.
     pub fn new(
         field: impl Into<String>,
         value: impl fmt::Debug,

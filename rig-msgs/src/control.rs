@@ -41,9 +41,13 @@ pub mod services {
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
 #[repr(u32)]
 pub enum ProcessRole {
+    /// `plant-proc`: integrates the vehicle and publishes [`crate::PlantState`].
     Plant = 1,
+    /// `disturbance-proc`: wind, external force/torque and deck motion.
     Disturbance = 2,
+    /// `controller-proc`: the flight controller.
     Controller = 3,
+    /// `esc-bridge`: the ESCs, simulated or over DroneCAN.
     EscBridge = 4,
     /// The launcher (`rig run`), which also records telemetry.
     Launcher = 5,
@@ -69,10 +73,12 @@ impl ProcessRole {
         }
     }
 
+    /// The `u32` code this role travels as (1..=5).
     pub fn code(self) -> u32 {
         self as u32
     }
 
+    /// The role of a code; [`BadCode`] outside 1..=5.
     pub fn from_code(code: u32) -> Result<Self, BadCode> {
         match code {
             1 => Ok(Self::Plant),
@@ -93,8 +99,11 @@ impl ProcessRole {
 #[derive(Debug, Clone, Copy, PartialEq, Eq, thiserror::Error)]
 #[error("{field} code {value} is not defined (allowed: {allowed})")]
 pub struct BadCode {
+    /// What the code was meant to be, e.g. `run mode`.
     pub field: &'static str,
+    /// The code read.
     pub value: u32,
+    /// The codes that are defined, for the message.
     pub allowed: &'static str,
 }
 
@@ -109,6 +118,7 @@ pub enum RunMode {
 }
 
 impl RunMode {
+    /// Name as on the command line and in reports (`lockstep`, `realtime`).
     pub fn name(self) -> &'static str {
         match self {
             Self::Lockstep => "lockstep",
@@ -116,6 +126,7 @@ impl RunMode {
         }
     }
 
+    /// The mode of a code; [`BadCode`] unless 1 or 2.
     pub fn from_code(code: u32) -> Result<Self, BadCode> {
         match code {
             1 => Ok(Self::Lockstep),
@@ -140,6 +151,7 @@ pub enum RunCommand {
 }
 
 impl RunCommand {
+    /// The command of a code; [`BadCode`] unless 1 or 2.
     pub fn from_code(code: u32) -> Result<Self, BadCode> {
         match code {
             1 => Ok(Self::Start),
@@ -188,6 +200,7 @@ pub enum ProcessState {
 }
 
 impl ProcessState {
+    /// The state of a code; [`BadCode`] outside 1..=4.
     pub fn from_code(code: u32) -> Result<Self, BadCode> {
         match code {
             1 => Ok(Self::Ready),
@@ -207,6 +220,7 @@ impl ProcessState {
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 #[repr(u32)]
 pub enum FailureKind {
+    /// No failure (the state is not `Failed`).
     None = 0,
     /// An input did not arrive within the timeout; `peer` names its producer.
     InputTimeout = 1,
@@ -223,6 +237,7 @@ pub enum FailureKind {
 }
 
 impl FailureKind {
+    /// The failure kind of a code; [`BadCode`] outside 0..=6.
     pub fn from_code(code: u32) -> Result<Self, BadCode> {
         match code {
             0 => Ok(Self::None),
@@ -240,6 +255,7 @@ impl FailureKind {
         }
     }
 
+    /// One-phrase description for error messages.
     pub fn describe(self) -> &'static str {
         match self {
             Self::None => "no failure",
@@ -257,10 +273,15 @@ impl FailureKind {
 #[repr(C)]
 #[derive(Clone, Copy, Debug, Default, PartialEq, ZeroCopySend)]
 pub struct LatencyReport {
+    /// Median (nearest rank, upper edge of its 1 µs histogram bin), µs.
     pub p50_us: f64,
+    /// 99th percentile (as `p50_us`), µs.
     pub p99_us: f64,
+    /// 99.9th percentile (as `p50_us`), µs.
     pub p999_us: f64,
+    /// Exact maximum, µs.
     pub max_us: f64,
+    /// Exact mean, µs.
     pub mean_us: f64,
 }
 
@@ -268,6 +289,7 @@ pub struct LatencyReport {
 #[repr(C)]
 #[derive(Clone, Copy, Debug, Default, PartialEq, ZeroCopySend)]
 pub struct TimingReport {
+    /// Ticks the process timed (samples in `lateness` and `execution`).
     pub ticks: u64,
     /// Deadline misses after the start-up grace window.
     pub misses: u64,
@@ -296,6 +318,7 @@ pub struct Health {
     pub process: u32,
     /// [`ProcessState`] code.
     pub state: u32,
+    /// OS process id of the sender.
     pub pid: u32,
     /// [`FailureKind`] code.
     pub failure: u32,
@@ -303,8 +326,12 @@ pub struct Health {
     pub failed_tick: u64,
     /// [`ProcessRole`] code of the peer whose input was missing (0: none).
     pub peer: u32,
+    /// Padding to 8-byte alignment, written as zero.
     pub _pad: u32,
+    /// The sender's own configuration hash ([`config_hash`]); the launcher
+    /// refuses a process whose hash differs from its own.
     pub config_hash: u64,
+    /// Timing of the run: the final report with `Done`, all zero otherwise.
     pub timing: TimingReport,
 }
 
@@ -314,6 +341,7 @@ pub struct Health {
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq, ZeroCopySend)]
 #[type_name("rig_msgs::RecorderProgress.v1")]
 pub struct RecorderProgress {
+    /// `tick`: the last tick the recorder has written.
     pub stamp: Stamp,
 }
 

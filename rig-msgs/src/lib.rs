@@ -11,6 +11,8 @@
 //! is FLU (X forward, Y left, Z up). Angles are radians, roll/pitch/yaw are
 //! the ZYX (yaw-pitch-roll) Euler angles of the body in the world frame.
 
+#![warn(missing_docs)]
+
 pub mod config;
 pub mod control;
 pub mod deck;

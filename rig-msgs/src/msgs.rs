@@ -82,7 +82,10 @@ impl Stamp {
 #[repr(C)]
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq, ZeroCopySend)]
 pub struct TickTiming {
+    /// Release of the tick to having the input, ns.
     pub lateness_ns: u64,
+    /// Having the input to handing this message to IPC (plant: its previous
+    /// tick, wake-up to end of integration), ns.
     pub execution_ns: u64,
 }
 
@@ -117,6 +120,7 @@ pub struct DeckObservation {
     /// (Flags are `u8`, not `bool`: a peer may write any byte into shared
     /// memory, and a `bool` that is neither 0 nor 1 is undefined behaviour.)
     pub valid: u8,
+    /// Padding to 8-byte alignment, written as zero.
     pub _pad: [u8; 7],
     /// Tick of the disturbance sample this deck state came from.
     pub source_tick: u64,
@@ -138,6 +142,7 @@ pub struct ContactState {
     pub in_contact: u8,
     /// 1 on the tick the vehicle first touched down after being airborne.
     pub touchdown: u8,
+    /// Padding to 8-byte alignment, written as zero.
     pub _pad: [u8; 6],
     /// Vertical speed relative to the surface at the last touchdown, m/s
     /// (negative = descending).
@@ -149,7 +154,10 @@ pub struct ContactState {
 #[derive(Clone, Copy, Debug, Default, PartialEq, ZeroCopySend)]
 #[type_name("rig_msgs::PlantState.v3")]
 pub struct PlantState {
+    /// Tick k; `source_tick` is the tick of the inputs the state was
+    /// integrated from (k−1; 0 for the initial state).
     pub stamp: Stamp,
+    /// How the producing process ran this tick (wall clock; not simulation input).
     pub timing: TickTiming,
     /// True state.
     pub truth: VehicleState,
@@ -157,6 +165,7 @@ pub struct PlantState {
     pub measured: VehicleState,
     /// Rotor speeds the plant integrated with over the last step, rad/s.
     pub rotor_speed_rad_s: [f64; MOTOR_COUNT],
+    /// Ground/deck contact at time k·dt.
     pub contact: ContactState,
     /// Ship deck as last received from the disturbance side (tick k−1).
     pub deck: DeckObservation,
@@ -167,7 +176,9 @@ pub struct PlantState {
 #[derive(Clone, Copy, Debug, Default, PartialEq, ZeroCopySend)]
 #[type_name("rig_msgs::Disturbance.v3")]
 pub struct Disturbance {
+    /// Tick k, computed from [`PlantState`] k.
     pub stamp: Stamp,
+    /// How the producing process ran this tick (wall clock; not simulation input).
     pub timing: TickTiming,
     /// Wind velocity at the vehicle, world frame, m/s.
     pub wind_world_m_s: [f64; 3],
@@ -197,11 +208,13 @@ pub struct ControllerDebug {
     pub torque_cmd_body_n_m: [f64; 3],
     /// Body torque the mixer could deliver after rotor saturation, N·m.
     pub torque_achieved_body_n_m: [f64; 3],
-    /// Collective thrust asked for and delivered, N.
+    /// Collective thrust asked for, N.
     pub thrust_cmd_n: f64,
+    /// Collective thrust the mixer delivered after rotor saturation, N.
     pub thrust_achieved_n: f64,
     /// 1 when any rotor hit a limit this tick.
     pub saturated: u8,
+    /// Padding to 8-byte alignment, written as zero.
     pub _pad: [u8; 7],
 }
 
@@ -210,10 +223,13 @@ pub struct ControllerDebug {
 #[derive(Clone, Copy, Debug, Default, PartialEq, ZeroCopySend)]
 #[type_name("rig_msgs::MotorCommand.v3")]
 pub struct MotorCommand {
+    /// Tick k, computed from [`PlantState`] k.
     pub stamp: Stamp,
+    /// How the producing process ran this tick (wall clock; not simulation input).
     pub timing: TickTiming,
     /// Rotor speed set-point per motor, rad/s (motor numbering: [`MOTOR_COUNT`]).
     pub rotor_speed_cmd_rad_s: [f64; MOTOR_COUNT],
+    /// Controller internals of this tick, for telemetry.
     pub debug: ControllerDebug,
 }
 
@@ -228,7 +244,9 @@ pub struct MotorCommand {
 #[derive(Clone, Copy, Debug, Default, PartialEq, ZeroCopySend)]
 #[type_name("rig_msgs::EscFeedback.v4")]
 pub struct EscFeedback {
+    /// Tick k, answering [`MotorCommand`] k.
     pub stamp: Stamp,
+    /// How the producing process ran this tick (wall clock; not simulation input).
     pub timing: TickTiming,
     /// Rotor speed per motor over the coming step, rad/s (whole rpm).
     pub rotor_speed_rad_s: [f64; MOTOR_COUNT],
@@ -255,7 +273,10 @@ pub struct EscFeedback {
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq, ZeroCopySend)]
 #[cfg_attr(feature = "serde", derive(serde::Serialize))]
 pub struct EscLinkStats {
+    /// CAN frames the bus accepted for sending (RawCommand, NodeStatus,
+    /// SafetyState, ArmingStatus).
     pub frames_sent: u64,
+    /// Frames read from the bus, of any kind (foreign and bad ones included).
     pub frames_received: u64,
     /// Complete `esc.Status` transfers accepted.
     pub status_received: u64,
@@ -288,22 +309,26 @@ pub struct EscLinkStats {
 }
 
 impl DeckObservation {
+    /// Whether the deck fields hold a received deck state (`valid != 0`).
     pub fn is_valid(&self) -> bool {
         self.valid != 0
     }
 }
 
 impl ContactState {
+    /// Whether the vehicle rests on the ground or deck (`in_contact != 0`).
     pub fn is_in_contact(&self) -> bool {
         self.in_contact != 0
     }
 
+    /// Whether this is the touchdown tick (`touchdown != 0`).
     pub fn is_touchdown(&self) -> bool {
         self.touchdown != 0
     }
 }
 
 impl ControllerDebug {
+    /// Whether any rotor hit a limit this tick (`saturated != 0`).
     pub fn is_saturated(&self) -> bool {
         self.saturated != 0
     }
@@ -311,11 +336,13 @@ impl ControllerDebug {
 
 /// A message of the tick chain: it carries the tick it belongs to.
 pub trait Stamped {
+    /// The message's stamp (tick, simulation time, source tick).
     fn stamp(&self) -> &Stamp;
 }
 
 /// A message of the tick chain that carries its producer's [`TickTiming`].
 pub trait Timed {
+    /// Stores the producer's timing of this tick, just before the send.
     fn set_timing(&mut self, timing: TickTiming);
 }
 

@@ -55,6 +55,8 @@ pub fn splitmix64(value: u64) -> u64 {
 pub struct SplitMix64(pub u64);
 
 impl SplitMix64 {
+    /// The next output: `splitmix64` of the state, then the state advances by
+    /// the golden-ratio increment γ = 0x9E37_79B9_7F4A_7C15.
     pub fn next_u64(&mut self) -> u64 {
         let out = splitmix64(self.0);
         self.0 = self.0.wrapping_add(0x9E37_79B9_7F4A_7C15);
@@ -101,6 +103,7 @@ pub struct GaussianSource {
 }
 
 impl GaussianSource {
+    /// Draws from `rng` (normally a [`stream_rng`]), starting with no spare.
     pub fn new(rng: ChaCha8Rng) -> Self {
         Self { rng, spare: None }
     }

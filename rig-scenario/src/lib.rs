@@ -21,6 +21,8 @@
 //! ([`setup`]): the launcher resolves it once and hands each process only
 //! its own part, so no process loads a scenario itself.
 
+#![warn(missing_docs)]
+
 pub mod setup;
 
 use std::fmt;
@@ -37,20 +39,29 @@ use serde::{Deserialize, Serialize};
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct Scenario {
+    /// `[scenario]`: name, description, duration and seed (required).
     pub scenario: ScenarioMeta,
+    /// `[simulation]`: integration options.
     #[serde(default)]
     pub simulation: SimulationConfig,
+    /// `[metrics]`: scoring window and recovery bands.
     #[serde(default)]
     pub metrics: MetricsConfig,
+    /// `[vehicle]`: the simulated airframe (default: the paper's Table 1).
     #[serde(default)]
     pub vehicle: VehicleParams,
+    /// `[initial]`: the state at tick 0.
     #[serde(default)]
     pub initial: InitialState,
+    /// `[sensors]`: the sensor model (off by default).
     #[serde(default)]
     pub sensors: SensorParams,
+    /// `[reference]`: what the vehicle should do (required).
     pub reference: ReferenceConfig,
+    /// `[controller]`: attitude law, tuning and model mismatch.
     #[serde(default)]
     pub controller: ControllerConfig,
+    /// `[disturbance]`: mean wind, events, gusts, turbulence, ship deck.
     #[serde(default)]
     pub disturbance: DisturbanceConfig,
 }
@@ -109,13 +120,17 @@ pub struct MetricsConfig {
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "snake_case")]
 pub enum AttitudeAxis {
+    /// Roll φ (ZYX Euler angle, about body x).
     #[default]
     Roll,
+    /// Pitch θ (ZYX Euler angle).
     Pitch,
+    /// Yaw ψ (ZYX Euler angle: heading about world z).
     Yaw,
 }
 
 impl AttitudeAxis {
+    /// Lower-case name, as in the scenario file and in reports.
     pub fn name(self) -> &'static str {
         match self {
             Self::Roll => "roll",
@@ -140,22 +155,34 @@ impl Default for MetricsConfig {
 /// Why a scenario could not be loaded.
 #[derive(Debug, thiserror::Error)]
 pub enum ScenarioError {
+    /// The file could not be read.
     #[error("cannot read scenario {path}: {source}")]
     Read {
+        /// The scenario file.
         path: PathBuf,
+        /// The I/O error.
         #[source]
         source: std::io::Error,
     },
+    /// The text is not valid TOML or does not match the sections' types
+    /// (unknown field, wrong type, missing required field).
     #[error("{path}:{line}:{column}: {message}")]
     Syntax {
+        /// The scenario file (or the label passed to [`Scenario::parse`]).
         path: PathBuf,
+        /// Line of the error, 1-based (0: the parser gave no position).
         line: usize,
+        /// Column of the error in characters, 1-based (0: no position).
         column: usize,
+        /// The parser's message, on one line.
         message: String,
     },
+    /// The file parses but a value is out of range.
     #[error("{path}: {source}")]
     Invalid {
+        /// The scenario file (or the label passed to [`Scenario::parse`]).
         path: PathBuf,
+        /// The offending field, its value and what is allowed.
         #[source]
         source: InvalidField,
     },

@@ -90,6 +90,7 @@ impl<'a> BitWriter<'a> {
         self.write_signed(value.clamp(min, max), bit_length)
     }
 
+    /// Writes a DSDL `bool`: one bit, 1 for true.
     pub fn write_bool(&mut self, value: bool) -> Result<(), EncodeError> {
         self.write_unsigned(u64::from(value), 1)
     }
@@ -157,6 +158,7 @@ pub struct BitReader<'a> {
 }
 
 impl<'a> BitReader<'a> {
+    /// A reader at bit 0 of `payload`.
     pub fn new(payload: &'a [u8]) -> Self {
         Self {
             payload,
@@ -164,10 +166,12 @@ impl<'a> BitReader<'a> {
         }
     }
 
+    /// Bits read so far.
     pub fn bit_position(&self) -> usize {
         self.bit_position
     }
 
+    /// Bits left in the payload (the last byte's padding included).
     pub fn remaining_bits(&self) -> usize {
         (self.payload.len() * 8).saturating_sub(self.bit_position)
     }
@@ -208,6 +212,7 @@ impl<'a> BitReader<'a> {
         Ok(extended as i64)
     }
 
+    /// Reads a DSDL `bool` (one bit).
     pub fn read_bool(&mut self) -> Result<bool, DecodeError> {
         Ok(self.read_unsigned(1)? != 0)
     }

@@ -35,6 +35,7 @@ const fn build_table() -> [u16; 256] {
 pub struct TransferCrc(u16);
 
 impl TransferCrc {
+    /// The CRC-16-CCITT-FALSE initial value.
     pub const INITIAL: u16 = 0xFFFF;
 
     /// A CRC with no input yet (the anonymous-discriminator seed).
@@ -49,6 +50,7 @@ impl TransferCrc {
         crc
     }
 
+    /// Feeds `bytes` into the CRC.
     pub const fn add(&mut self, bytes: &[u8]) {
         // A `while` loop because `for` is not allowed in a `const fn`;
         // neither index can go out of bounds (index < len; a u8 into 256).
@@ -61,6 +63,7 @@ impl TransferCrc {
         }
     }
 
+    /// The CRC of everything fed so far.
     pub const fn value(self) -> u16 {
         self.0
     }

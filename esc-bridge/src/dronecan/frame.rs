@@ -27,30 +27,50 @@ pub struct CanFrame {
 /// Why a frame could not be built or a candump line not parsed.
 #[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
 pub enum FrameError {
+    /// [`CanFrame::new`] was given an ID wider than 29 bits (also an
+    /// 8-digit candump ID above 0x1FFF_FFFF, e.g. an error frame).
     #[error("CAN ID {id:#x} does not fit in 29 bits")]
-    IdOutOfRange { id: u32 },
+    IdOutOfRange {
+        /// The identifier given.
+        id: u32,
+    },
+    /// More than 8 data bytes, given to [`CanFrame::new`] or in a candump line.
     #[error("{len} data bytes exceed the classic CAN limit of 8")]
-    DataTooLong { len: usize },
+    DataTooLong {
+        /// Data bytes given.
+        len: usize,
+    },
+    /// The candump line is empty.
     #[error("candump line has no `(timestamp)` field")]
     MissingTimestamp,
+    /// The first field is not a parenthesised decimal number of seconds.
     #[error("candump timestamp `{0}` is not `(seconds.micros)`")]
     MalformedTimestamp(String),
+    /// The line ends after the timestamp.
     #[error("candump line has no interface field")]
     MissingInterface,
+    /// The line ends after the interface.
     #[error("candump line has no `ID#DATA` field")]
     MissingFrame,
+    /// More fields follow `ID#DATA` (the offending field).
     #[error("unexpected text after the frame: `{0}`")]
     TrailingText(String),
+    /// The frame field has no `#`.
     #[error("frame `{0}` has no `#` between ID and data")]
     MissingSeparator(String),
+    /// A 3-hex-digit ID: a standard (11-bit) frame.
     #[error("standard (11-bit) ID `{0}`: DroneCAN uses extended IDs only")]
     StandardIdNotSupported(String),
+    /// The ID is not 8 hex digits (nor a 3-digit standard ID).
     #[error("CAN ID `{0}` is not 8 hex digits")]
     MalformedId(String),
+    /// The data starts with `R`: a remote transmission request.
     #[error("remote (RTR) frame `{0}`: DroneCAN uses data frames only")]
     RemoteFrameNotSupported(String),
+    /// `ID##…`: a CAN FD frame.
     #[error("CAN FD frame `{0}`: only classic CAN is supported")]
     CanFdNotSupported(String),
+    /// The data is not pairs of hex digits.
     #[error("frame data `{0}` is not an even number of hex digits")]
     MalformedData(String),
 }
@@ -95,10 +115,12 @@ impl CanFrame {
         }
     }
 
+    /// The 29-bit identifier.
     pub const fn id(&self) -> u32 {
         self.id
     }
 
+    /// The data bytes (0..=8; for DroneCAN the last one is the tail byte).
     pub fn data(&self) -> &[u8] {
         self.data.get(..usize::from(self.len)).unwrap_or(&[])
     }

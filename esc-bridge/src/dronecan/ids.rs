@@ -18,9 +18,12 @@ const EXTENDED_ID_MASK: u32 = 0x1FFF_FFFF;
 pub struct NodeId(u8);
 
 impl NodeId {
+    /// Lowest node ID a node can have.
     pub const MIN: u8 = 1;
+    /// Highest node ID (7 bits).
     pub const MAX: u8 = 127;
 
+    /// The node ID `value`; [`EncodeError::OutOfRange`] outside 1..=127.
     pub const fn new(value: u8) -> Result<Self, EncodeError> {
         if value >= Self::MIN && value <= Self::MAX {
             Ok(Self(value))
@@ -33,6 +36,7 @@ impl NodeId {
         }
     }
 
+    /// The node ID, 1..=127.
     pub const fn get(self) -> u8 {
         self.0
     }
@@ -51,11 +55,16 @@ pub struct Priority(u8);
 impl Priority {
     /// libcanard's named levels (`CANARD_TRANSFER_PRIORITY_*`).
     pub const HIGHEST: Self = Self(0);
+    /// `CANARD_TRANSFER_PRIORITY_HIGH`.
     pub const HIGH: Self = Self(8);
+    /// `CANARD_TRANSFER_PRIORITY_MEDIUM`.
     pub const MEDIUM: Self = Self(16);
+    /// `CANARD_TRANSFER_PRIORITY_LOW`.
     pub const LOW: Self = Self(24);
+    /// `CANARD_TRANSFER_PRIORITY_LOWEST`.
     pub const LOWEST: Self = Self(31);
 
+    /// The priority `value`; [`EncodeError::OutOfRange`] above 31.
     pub const fn new(value: u8) -> Result<Self, EncodeError> {
         if value <= 31 {
             Ok(Self(value))
@@ -68,6 +77,7 @@ impl Priority {
         }
     }
 
+    /// The priority, 0..=31 (bits 28..24 of the CAN ID).
     pub const fn get(self) -> u8 {
         self.0
     }
@@ -84,9 +94,12 @@ impl fmt::Display for Priority {
 pub struct TransferId(u8);
 
 impl TransferId {
+    /// The ID of a descriptor's first transfer.
     pub const ZERO: Self = Self(0);
+    /// Largest transfer ID (5 bits).
     pub const MAX: u8 = 31;
 
+    /// The transfer ID `value`; [`EncodeError::OutOfRange`] above 31.
     pub const fn new(value: u8) -> Result<Self, EncodeError> {
         if value <= Self::MAX {
             Ok(Self(value))
@@ -105,6 +118,7 @@ impl TransferId {
         Self(bits & Self::MAX)
     }
 
+    /// The transfer ID, 0..=31.
     pub const fn get(self) -> u8 {
         self.0
     }
@@ -131,8 +145,11 @@ impl fmt::Display for TransferId {
 /// Which of the three CAN ID layouts a frame uses.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
 pub enum TransferKind {
+    /// Message broadcast from a node with a node ID.
     Message,
+    /// Message broadcast from a node without a node ID (source 0).
     Anonymous,
+    /// Service request or response (bit 7 set).
     Service,
 }
 
@@ -141,14 +158,18 @@ pub enum TransferKind {
 pub enum CanId {
     /// Broadcast from a node with an ID: `prio << 24 | dtid << 8 | src`.
     Message {
+        /// Bits 28..24.
         priority: Priority,
+        /// Bits 23..8: the message data type ID.
         data_type_id: u16,
+        /// Bits 6..0: the sending node.
         source: NodeId,
     },
     /// Broadcast from a node without an ID (single frame only). Only the
     /// low two bits of the data type ID travel; the 14-bit discriminator
     /// tells colliding anonymous senders apart.
     Anonymous {
+        /// Bits 28..24.
         priority: Priority,
         /// 14 bits (bits 23..10 of the ID); higher bits are dropped by
         /// [`CanId::to_raw`].
@@ -159,10 +180,15 @@ pub enum CanId {
     },
     /// Service request (`request == true`) or response.
     Service {
+        /// Bits 28..24.
         priority: Priority,
+        /// Bits 23..16: the service data type ID.
         service_type_id: u8,
+        /// Bit 15: 1 for a request, 0 for a response.
         request: bool,
+        /// Bits 14..8: the node the request or response is addressed to.
         destination: NodeId,
+        /// Bits 6..0: the sending node.
         source: NodeId,
     },
 }
@@ -257,6 +283,7 @@ impl CanId {
         }
     }
 
+    /// Which layout this ID uses.
     pub const fn kind(&self) -> TransferKind {
         match self {
             Self::Message { .. } => TransferKind::Message,
@@ -265,6 +292,7 @@ impl CanId {
         }
     }
 
+    /// The priority field, bits 28..24 of every layout.
     pub const fn priority(&self) -> Priority {
         match *self {
             Self::Message { priority, .. }
@@ -285,11 +313,14 @@ impl CanId {
 /// The last data byte of every frame (`docs/can.md`, Tail byte and transfer IDs).
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
 pub struct TailByte {
+    /// Bit 7: first frame of a transfer.
     pub start_of_transfer: bool,
+    /// Bit 6: last frame of a transfer.
     pub end_of_transfer: bool,
     /// 0 on the first frame of a transfer, alternating after that (v0; the
     /// opposite of Cyphal v1).
     pub toggle: bool,
+    /// Bits 4..0.
     pub transfer_id: TransferId,
 }
 
@@ -308,6 +339,8 @@ impl TailByte {
         }
     }
 
+    /// The tail byte: SOT in bit 7, EOT in bit 6, toggle in bit 5, transfer
+    /// ID in bits 4..0.
     pub const fn pack(self) -> u8 {
         let mut byte = self.transfer_id.get();
         if self.start_of_transfer {

@@ -15,7 +15,10 @@ use super::{DecodeError, EncodeError};
 
 /// A DSDL message type with a fixed data type ID and signature.
 pub trait Message: Sized {
+    /// Default data type ID (DTID): bits 23..8 of a message frame's CAN ID.
     const DATA_TYPE_ID: u16;
+    /// 64-bit data type signature (CRC-64-WE of the normalised DSDL
+    /// definition); seeds the transfer CRC of multi-frame transfers.
     const SIGNATURE: u64;
     /// Serialised size of the largest value of the type.
     const MAX_PAYLOAD_BYTES: usize;
@@ -52,8 +55,11 @@ pub struct RawCommand {
 }
 
 impl RawCommand {
+    /// Capacity of `cmd` (`int14[<=20]`): one slot per ESC index 0..=19.
     pub const MAX_COMMANDS: usize = 20;
+    /// Smallest int14 value: full reverse.
     pub const COMMAND_MIN: i16 = -8192;
+    /// Largest int14 value: full forward (100 %).
     pub const COMMAND_MAX: i16 = 8191;
     const COMMAND_BITS: u8 = 14;
 
@@ -74,6 +80,8 @@ impl RawCommand {
         })
     }
 
+    /// The commands, slot i for ESC index i (as given to [`Self::new`], or
+    /// as decoded).
     pub fn commands(&self) -> &[i16] {
         self.commands.get(..usize::from(self.len)).unwrap_or(&[])
     }
@@ -194,9 +202,13 @@ impl Message for EscStatus {
 /// `uavcan.protocol.NodeStatus` health (uint2; every value is defined).
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
 pub enum NodeHealth {
+    /// `HEALTH_OK`: functioning properly.
     Ok = 0,
+    /// `HEALTH_WARNING`: a critical parameter out of range or a minor failure.
     Warning = 1,
+    /// `HEALTH_ERROR`: a major failure.
     Error = 2,
+    /// `HEALTH_CRITICAL`: a fatal malfunction.
     Critical = 3,
 }
 
@@ -219,9 +231,13 @@ impl NodeHealth {
 /// of failing. Encoding `Reserved` with a value outside 4..=6 is an error.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
 pub enum NodeMode {
+    /// `MODE_OPERATIONAL` (0): normal operation.
     Operational,
+    /// `MODE_INITIALIZATION` (1): starting up.
     Initialization,
+    /// `MODE_MAINTENANCE` (2): e.g. calibration or the bootloader.
     Maintenance,
+    /// `MODE_SOFTWARE_UPDATE` (3): firmware being updated.
     SoftwareUpdate,
     /// The node announces it is about to shut down.
     Offline,
@@ -260,11 +276,15 @@ impl NodeMode {
 /// `uavcan.protocol.NodeStatus` (341): every node publishes it at 1 Hz.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub struct NodeStatus {
+    /// uint32 `uptime_sec`: seconds since the node started.
     pub uptime_s: u32,
+    /// uint2 `health`.
     pub health: NodeHealth,
+    /// uint3 `mode`.
     pub mode: NodeMode,
     /// uint3; "keep zero when publishing, ignore when receiving".
     pub sub_mode: u8,
+    /// uint16, meaning defined by the vendor (the bridge sends 0).
     pub vendor_specific_status_code: u16,
 }
 
@@ -272,7 +292,9 @@ impl NodeStatus {
     /// A node that has not heard from a node for this long considers it
     /// offline.
     pub const OFFLINE_TIMEOUT_MS: u16 = 3000;
+    /// Longest period at which a node must publish NodeStatus, ms.
     pub const MAX_BROADCASTING_PERIOD_MS: u16 = 1000;
+    /// Shortest period at which a node may publish NodeStatus, ms.
     pub const MIN_BROADCASTING_PERIOD_MS: u16 = 2;
 }
 
@@ -322,6 +344,7 @@ fn decode_status_byte(payload: &[u8]) -> Result<u8, DecodeError> {
 /// outputs safe until they receive [`SafetyState::SAFETY_OFF`].
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub struct SafetyState {
+    /// uint8 `status`: [`Self::SAFETY_ON`] (0) or [`Self::SAFETY_OFF`] (255).
     pub status: u8,
 }
 
@@ -352,6 +375,7 @@ impl Message for SafetyState {
 /// on [`ArmingStatus::FULLY_ARMED`].
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub struct ArmingStatus {
+    /// uint8 `status`: [`Self::DISARMED`] (0) or [`Self::FULLY_ARMED`] (255).
     pub status: u8,
 }
 

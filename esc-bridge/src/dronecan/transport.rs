@@ -79,18 +79,22 @@ pub struct TransferFrames {
 impl TransferFrames {
     const EMPTY_FRAME: CanFrame = CanFrame::from_parts(0, [0; CAN_MAX_DATA_BYTES], 0);
 
+    /// The frames, first to last.
     pub fn as_slice(&self) -> &[CanFrame] {
         self.frames.get(..self.len).unwrap_or(&[])
     }
 
+    /// Number of frames: 1 for a payload of ≤ 7 bytes, else ⌈(n + 2)/7⌉.
     pub fn len(&self) -> usize {
         self.len
     }
 
+    /// True when there are no frames.
     pub fn is_empty(&self) -> bool {
         self.len == 0
     }
 
+    /// The frames in transmission order.
     pub fn iter(&self) -> core::slice::Iter<'_, CanFrame> {
         self.as_slice().iter()
     }
@@ -219,6 +223,7 @@ pub struct Transmitter {
 }
 
 impl Transmitter {
+    /// A transmitter for node `source`; every data type starts at transfer ID 0.
     pub fn new(source: NodeId) -> Self {
         Self {
             source,
@@ -227,6 +232,7 @@ impl Transmitter {
         }
     }
 
+    /// The node the broadcasts come from.
     pub fn source(&self) -> NodeId {
         self.source
     }
@@ -289,42 +295,89 @@ impl Transmitter {
 /// Why a received frame was not accepted.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, thiserror::Error)]
 pub enum RxError {
+    /// A frame with zero data bytes.
     #[error("frame has no data, so no tail byte")]
     EmptyFrame,
+    /// The frame's ID does not decode ([`CanId::from_raw`]).
     #[error("invalid CAN ID: {0}")]
     InvalidCanId(DecodeError),
     /// Service and anonymous transfers (only message broadcasts are
     /// reassembled).
     #[error("service or anonymous frame: only message transfers are supported")]
     UnsupportedKind,
+    /// A message of a data type (the DTID carried) not in the receiver's list.
     #[error("data type {0} is not one this receiver was configured with")]
     UnexpectedDataType(u16),
+    /// A start frame from a new (source, data type) while every slot is
+    /// owned and none has been silent past the transfer-ID timeout.
     #[error("all {capacity} reassembly slots are in use")]
-    SlotTableFull { capacity: usize },
+    SlotTableFull {
+        /// Reassembly slots of a receiver ([`RX_SLOT_COUNT`]).
+        capacity: usize,
+    },
+    /// A continuation frame with no transfer in progress for its (source,
+    /// data type): its start frame was lost, or reception began mid-transfer.
     #[error("continuation frame without a transfer in progress")]
     MissingStartOfTransfer,
+    /// A frame of a multi-frame transfer with the wrong toggle bit (a
+    /// duplicate or a lost frame); dropped, the transfer continues.
     #[error("toggle bit is {}, expected {}", u8::from(!expected), u8::from(*expected))]
-    ToggleMismatch { expected: bool },
+    ToggleMismatch {
+        /// The toggle the next frame must carry.
+        expected: bool,
+    },
+    /// A frame of a multi-frame transfer carrying another transfer ID than
+    /// the expected one, e.g. a repeated start frame of the previous
+    /// transfer; dropped.
     #[error("transfer ID {received}, expected {expected}")]
     TransferIdMismatch {
+        /// The ID the slot expects.
         expected: TransferId,
+        /// The ID in the frame's tail byte.
         received: TransferId,
     },
+    /// The first frame of a multi-frame transfer is too short to hold the
+    /// 2-byte CRC, a payload byte and the tail.
     #[error("first frame of a multi-frame transfer has {len} bytes, needs at least 4")]
-    ShortStartFrame { len: usize },
+    ShortStartFrame {
+        /// Data bytes of the frame, tail included.
+        len: usize,
+    },
+    /// The reassembled payload outgrew the buffer; the transfer is dropped.
     #[error("transfer payload exceeds the {capacity}-byte reassembly buffer")]
-    PayloadTooLong { capacity: usize },
+    PayloadTooLong {
+        /// Largest payload a receiver reassembles, bytes
+        /// ([`MAX_TRANSFER_PAYLOAD_BYTES`]).
+        capacity: usize,
+    },
+    /// The CRC of a complete multi-frame transfer does not match the one it
+    /// carries (corrupt or missing frames, or a different signature).
     #[error("transfer CRC {expected:#06x} carried, {computed:#06x} computed")]
-    CrcMismatch { expected: u16, computed: u16 },
+    CrcMismatch {
+        /// The CRC the start frame carried.
+        expected: u16,
+        /// The CRC of the signature and the reassembled payload.
+        computed: u16,
+    },
 }
 
 /// Why a [`Receiver`] could not be configured.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, thiserror::Error)]
 pub enum ReceiverConfigError {
+    /// More data types than [`MAX_RECEIVED_DATA_TYPES`].
     #[error("{given} data types given, a receiver holds at most {capacity}")]
-    TooManyDataTypes { given: usize, capacity: usize },
+    TooManyDataTypes {
+        /// Data types given.
+        given: usize,
+        /// Data types a receiver holds.
+        capacity: usize,
+    },
+    /// The same data type ID appears twice in the list.
     #[error("data type {data_type_id} is listed twice")]
-    DuplicateDataType { data_type_id: u16 },
+    DuplicateDataType {
+        /// The repeated data type ID.
+        data_type_id: u16,
+    },
 }
 
 /// A completely received, CRC-checked message transfer.
@@ -356,18 +409,23 @@ impl ReceivedTransfer {
         self.can_id
     }
 
+    /// The transfer ID of the transfer's tail bytes.
     pub fn transfer_id(&self) -> TransferId {
         self.transfer_id
     }
 
+    /// The priority of the transfer's CAN ID.
     pub fn priority(&self) -> Priority {
         self.can_id.priority()
     }
 
+    /// The sending node (always `Some` for a message transfer).
     pub fn source(&self) -> Option<NodeId> {
         self.can_id.source()
     }
 
+    /// The message data type ID; `None` for other layouts, which are never
+    /// reassembled.
     pub fn data_type_id(&self) -> Option<u16> {
         match self.can_id {
             CanId::Message { data_type_id, .. } => Some(data_type_id),
@@ -375,6 +433,7 @@ impl ReceivedTransfer {
         }
     }
 
+    /// The payload, transfer CRC removed.
     pub fn payload(&self) -> &[u8] {
         self.payload.get(..self.payload_len).unwrap_or(&[])
     }
