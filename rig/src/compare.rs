@@ -361,16 +361,32 @@ pub fn results_section(comparisons: &[Comparison], figures_dir: Option<&str>) ->
     text
 }
 
+/// Why the README's results section could not be replaced.
+#[derive(Debug, thiserror::Error, PartialEq, Eq)]
+pub enum SpliceError {
+    /// One of the two marker lines is missing.
+    #[error("README has no line `{marker}`")]
+    MissingMarker {
+        /// The marker line that was not found.
+        marker: &'static str,
+    },
+    /// The end marker comes before the begin marker.
+    #[error("README results markers are out of order")]
+    OutOfOrder,
+}
+
 /// Replaces the generated section of `readme` with `section`.
-pub fn splice_readme(readme: &str, section: &str) -> Result<String, String> {
+pub fn splice_readme(readme: &str, section: &str) -> Result<String, SpliceError> {
     let begin = readme
         .find(README_BEGIN)
-        .ok_or_else(|| format!("README has no line `{README_BEGIN}`"))?;
+        .ok_or(SpliceError::MissingMarker {
+            marker: README_BEGIN,
+        })?;
     let end = readme
         .find(README_END)
-        .ok_or_else(|| format!("README has no line `{README_END}`"))?;
+        .ok_or(SpliceError::MissingMarker { marker: README_END })?;
     if end < begin {
-        return Err("README results markers are out of order".to_string());
+        return Err(SpliceError::OutOfOrder);
     }
     let after = &readme[end + README_END.len()..];
     Ok(format!(
@@ -394,6 +410,16 @@ mod tests {
             spliced,
             format!("intro\n{README_BEGIN}\nnew\n{README_END}\noutro\n")
         );
-        assert!(splice_readme("no markers", &section).is_err());
+        assert_eq!(
+            splice_readme("no markers", &section),
+            Err(SpliceError::MissingMarker {
+                marker: README_BEGIN
+            })
+        );
+        let reversed = format!("{README_END}\n{README_BEGIN}\n");
+        assert_eq!(
+            splice_readme(&reversed, &section),
+            Err(SpliceError::OutOfOrder)
+        );
     }
 }

@@ -1,7 +1,10 @@
 //! The `rig` crate: scenario files, the in-process closed loop, telemetry,
-//! metrics, comparisons and figures. The `rig` binary (`src/main.rs`) is the
-//! command-line shell around it.
+//! metrics, comparisons and figures, and the benchmark (`bench`). The `rig`
+//! binary (`src/main.rs`, with its `cli/` and `command/`) is the
+//! command-line shell around it; `chain-bench` is the shell of
+//! `bench::chain`.
 
+pub mod bench;
 pub mod compare;
 pub mod direct_file;
 pub mod launch;

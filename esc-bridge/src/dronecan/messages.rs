@@ -378,6 +378,29 @@ impl Message for ArmingStatus {
     }
 }
 
+/// The data types of this module by data type ID, with the short names
+/// tools print for them: the workspace's one DroneCAN data type ID table,
+/// built from each type's [`Message::DATA_TYPE_ID`].
+const DATA_TYPE_NAMES: [(u16, &str); 5] = [
+    (RawCommand::DATA_TYPE_ID, "esc.RawCommand"),
+    (EscStatus::DATA_TYPE_ID, "esc.Status"),
+    (NodeStatus::DATA_TYPE_ID, "NodeStatus"),
+    (ArmingStatus::DATA_TYPE_ID, "safety.ArmingStatus"),
+    (SafetyState::DATA_TYPE_ID, "ardupilot SafetyState"),
+];
+
+/// The short name of a data type this codec speaks, for tools that label
+/// frames by type (`rig can-load`): the DSDL name without its `uavcan.*`
+/// namespace (`esc.RawCommand` for 1030, `NodeStatus` for 341), and
+/// `ardupilot SafetyState` for ArduPilot's vendor type 20000. `None` for
+/// every other data type ID.
+pub fn data_type_name(data_type_id: u16) -> Option<&'static str> {
+    DATA_TYPE_NAMES
+        .iter()
+        .find(|(id, _)| *id == data_type_id)
+        .map(|(_, name)| *name)
+}
+
 #[cfg(test)]
 mod tests {
     use super::super::float16::{f16_bits_to_f32, f32_to_f16_bits};
@@ -666,5 +689,15 @@ mod tests {
             };
             assert_eq!(ArmingStatus::decode(&encode(&arming)), Ok(arming));
         }
+    }
+
+    #[test]
+    fn every_data_type_has_a_short_name() {
+        assert_eq!(data_type_name(1030), Some("esc.RawCommand"));
+        assert_eq!(data_type_name(1034), Some("esc.Status"));
+        assert_eq!(data_type_name(341), Some("NodeStatus"));
+        assert_eq!(data_type_name(1100), Some("safety.ArmingStatus"));
+        assert_eq!(data_type_name(20000), Some("ardupilot SafetyState"));
+        assert_eq!(data_type_name(1031), None);
     }
 }

@@ -17,7 +17,8 @@
 //! - [`TransferCrc`]: CRC-16-CCITT-FALSE seeded with the data type signature (§1.4).
 //! - [`BitWriter`] / [`BitReader`] and the libcanard float16 routines: the
 //!   v0 serialisation rules (§1.5, §1.7), which differ from Cyphal v1.
-//! - [`Message`] and the message types the bridge speaks (§2).
+//! - [`Message`] and the message types the bridge speaks (§2); their data
+//!   type IDs and short names in one table ([`data_type_name`]).
 //! - [`encode_transfer`] / [`Transmitter`] (segmentation, transfer-ID
 //!   counters) and [`Receiver`] (reassembly with libcanard's rules, §1.3).
 //!
@@ -43,6 +44,7 @@ pub use frame::{
 pub use ids::{CanId, NodeId, Priority, TailByte, TransferId, TransferKind};
 pub use messages::{
     ArmingStatus, EscStatus, Message, NodeHealth, NodeMode, NodeStatus, RawCommand, SafetyState,
+    data_type_name,
 };
 pub use transport::{
     MAX_RECEIVED_DATA_TYPES, MAX_TRANSFER_FRAMES, MAX_TRANSFER_PAYLOAD_BYTES, RX_SLOT_COUNT,

@@ -1,0 +1,99 @@
+//! [`BenchError`]: why `rig bench` stopped. Each message is the one the
+//! bench has always printed; `rig` maps the variants to exit codes.
+
+use std::io;
+use std::path::PathBuf;
+
+use plant_proc::StaleInput;
+use rig_ipc::realtime::RealtimeError;
+use rig_msgs::InvalidField;
+
+use crate::launch::LaunchError;
+use crate::rerun_log::RecorderError;
+use crate::scenario::ScenarioError;
+
+/// Why a benchmark failed.
+#[derive(Debug, thiserror::Error)]
+pub enum BenchError {
+    /// The scenario file could not be read, parsed or validated.
+    #[error(transparent)]
+    Scenario(#[from] ScenarioError),
+    /// The scenario at the bench's duration is invalid, or its models
+    /// cannot be built.
+    #[error(transparent)]
+    Invalid(#[from] InvalidField),
+    /// The in-process loop found a stale input.
+    #[error("{0}")]
+    Stale(StaleInput),
+    /// A four-process run failed. Only the launcher's own message is
+    /// printed, not its causes.
+    #[error("{0}")]
+    Launch(LaunchError),
+    /// A Rerun recording could not be opened, fed or flushed.
+    #[error(transparent)]
+    Rerun(#[from] RecorderError),
+    /// A recorded run sent fewer ticks to Rerun than it ran.
+    #[error("the recorded bench run sent {sent} of {expected} ticks to Rerun")]
+    RecordedTicks {
+        /// Ticks the recorder sent.
+        sent: u64,
+        /// Ticks the run had.
+        expected: u64,
+    },
+    /// The `chain-bench` binary could not be started.
+    #[error("cannot start {}: {source}", binary.display())]
+    ChainStart {
+        /// The binary the bench tried to start.
+        binary: PathBuf,
+        /// Why it did not start.
+        #[source]
+        source: io::Error,
+    },
+    /// Waiting for a `chain-bench` role failed.
+    #[error("chain-bench: {source}")]
+    ChainWait {
+        /// Why the wait failed.
+        #[source]
+        source: io::Error,
+    },
+    /// A `chain-bench` role exited unsuccessfully (or was killed after the
+    /// bench's deadline).
+    #[error("chain-bench {transport} role {index} failed")]
+    ChainRole {
+        /// `iceoryx2` or `udp`.
+        transport: &'static str,
+        /// 0 plant, 1 disturbance, 2 controller, 3 ESC.
+        index: usize,
+    },
+    /// The plant role's report is not JSON.
+    #[error("chain-bench {transport}: bad report `{stdout}`: {source}")]
+    ChainReport {
+        /// `iceoryx2` or `udp`.
+        transport: &'static str,
+        /// What the plant printed.
+        stdout: String,
+        /// Why it did not parse.
+        #[source]
+        source: serde_json::Error,
+    },
+    /// The plant role's report has no `ticks_per_s`.
+    #[error("chain-bench {transport}: no ticks_per_s in `{stdout}`")]
+    ChainNoRate {
+        /// `iceoryx2` or `udp`.
+        transport: &'static str,
+        /// What the plant printed.
+        stdout: String,
+    },
+    /// The thread that measures the timer baseline panicked.
+    #[error("the timer baseline thread panicked")]
+    TimerPanicked,
+    /// The timer baseline could not be measured (its own message only).
+    #[error("timer baseline: {0}")]
+    TimerBaseline(RealtimeError),
+    /// The output folder or `bench.json` could not be written.
+    #[error(transparent)]
+    Write(#[from] io::Error),
+    /// The report could not be serialised.
+    #[error(transparent)]
+    Json(#[from] serde_json::Error),
+}

@@ -1,0 +1,55 @@
+//! The shape of the `rig` command line: the top-level parser and its list
+//! of verbs, and what several verbs share — the `--rerun` sinks, the exit
+//! codes and the failure that carries one.
+
+pub mod exit_code;
+mod failure;
+mod rerun;
+
+use clap::{Parser, Subcommand};
+
+use crate::command::bench::BenchArgs;
+use crate::command::can_load::CanLoadArgs;
+use crate::command::compare::CompareArgs;
+use crate::command::report::ReportArgs;
+use crate::command::run::RunCommandArgs;
+use crate::command::sim::SimArgs;
+
+pub use failure::Failure;
+pub use rerun::RerunArgs;
+
+/// `rig` and its verb.
+#[derive(Parser)]
+#[command(
+    name = "rig",
+    version,
+    about = "quadrig: hardware-in-the-loop rig for a shipboard quadrotor"
+)]
+pub struct Cli {
+    /// The verb to run.
+    #[command(subcommand)]
+    pub command: Command,
+}
+
+/// The verbs, each implemented in its own `command/<verb>.rs`.
+// Parsed once per invocation and matched at once: the size of its largest
+// variant (`run`'s options) costs nothing worth a box.
+#[allow(clippy::large_enum_variant)]
+#[derive(Subcommand)]
+pub enum Command {
+    /// Run a scenario in one process; writes telemetry.csv and metrics.json.
+    Sim(SimArgs),
+    /// Run every attitude law on the same scenario and seed; writes a table and a figure.
+    Compare(CompareArgs),
+    /// Run the scenario as four processes over iceoryx2 (lockstep or realtime);
+    /// writes telemetry.csv, metrics.json and timing.json.
+    Run(RunCommandArgs),
+    /// Measure: in-process loop vs the four-process rig (lockstep), the tick
+    /// chain over iceoryx2 vs UDP loopback, and optionally a realtime soak.
+    Bench(BenchArgs),
+    /// Bus load of a `candump -L` log (e.g. from `esc-bridge --can-log`) on a
+    /// classic CAN bus, per data type, with exact and worst-case bit stuffing.
+    CanLoad(CanLoadArgs),
+    /// Compare on every scenario of a folder and regenerate the README's results section.
+    Report(ReportArgs),
+}

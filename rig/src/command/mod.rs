@@ -1,0 +1,104 @@
+//! The verbs of `rig`, one module each, and what several of them share:
+//! loading a scenario, opening a Rerun session, the progress bar and the
+//! summary table of a run.
+
+pub mod bench;
+pub mod can_load;
+pub mod compare;
+pub mod report;
+pub mod run;
+pub mod sim;
+
+use std::path::Path;
+
+use indicatif::{ProgressBar, ProgressStyle};
+use rig::metrics::RunMetrics;
+use rig::rerun_log::{RerunSession, RerunSink};
+use rig::scenario::Scenario;
+
+use crate::cli::Failure;
+
+/// Loads a scenario file, with the seed overridden when `seed` is given.
+pub fn load(path: &Path, seed: Option<u64>) -> Result<Scenario, Failure> {
+    let mut scenario = Scenario::load(path).map_err(Failure::input)?;
+    if let Some(seed) = seed {
+        scenario.scenario.seed = seed;
+    }
+    Ok(scenario)
+}
+
+/// The Rerun session of a run, when `--rerun` asked for one.
+/// `timing`: the recording has the per-tick process timing (multi-process
+/// runs).
+pub fn open_session(
+    recording: &str,
+    sinks: &[RerunSink],
+    prefixes: &[&str],
+    timing: bool,
+) -> Result<Option<RerunSession>, Failure> {
+    if sinks.is_empty() {
+        return Ok(None);
+    }
+    RerunSession::open(recording, sinks, prefixes, timing)
+        .map(Some)
+        .map_err(Failure::output)
+}
+
+/// The progress bar of a run of `ticks` ticks, labelled `prefix`.
+pub fn progress_bar(ticks: u64, prefix: String) -> Result<ProgressBar, Failure> {
+    let bar = ProgressBar::new(ticks);
+    bar.set_style(
+        ProgressStyle::with_template(
+            "{prefix} [{bar:40}] {pos}/{len} ticks ({per_sec}, eta {eta})",
+        )
+        .map_err(Failure::output)?
+        .progress_chars("=> "),
+    );
+    bar.set_prefix(prefix);
+    Ok(bar)
+}
+
+fn degrees(value: f64) -> String {
+    format!("{:.4}", value.to_degrees())
+}
+
+/// Prints the metrics of one run (`rig sim`, `rig run`) as a table.
+pub fn print_summary(metrics: &RunMetrics, wall_s: f64) {
+    println!(
+        "{} / {}: {} ticks in {:.3} s wall ({:.0}× real time)",
+        metrics.scenario,
+        metrics.controller,
+        metrics.ticks,
+        wall_s,
+        metrics.ticks as f64 * 1e-3 / wall_s.max(1e-9)
+    );
+    println!(
+        "{:<6} {:>12} {:>12} {:>14} {:>14}",
+        "axis", "RMS [°]", "peak [°]", "IAE [°·s]", "recovery [s]"
+    );
+    for (name, axis) in [
+        ("roll", &metrics.roll),
+        ("pitch", &metrics.pitch),
+        ("yaw", &metrics.yaw),
+    ] {
+        println!(
+            "{:<6} {:>12} {:>12} {:>14} {:>14}",
+            name,
+            degrees(axis.rms_rad),
+            degrees(axis.peak_deviation_rad),
+            degrees(axis.iae_rad_s),
+            axis.recovery_time_s
+                .map_or("not recovered".to_string(), |s| format!("{s:.3}"))
+        );
+    }
+    println!(
+        "position RMSE [m]: x {:.4}  y {:.4}  z {:.4};  saturated {:.2} % of ticks",
+        metrics.x.rmse_m, metrics.y.rmse_m, metrics.z.rmse_m, metrics.saturated_percent
+    );
+    if let Some(touchdown) = &metrics.touchdown {
+        println!(
+            "touchdown at {:.3} s, relative vertical speed {:.3} m/s",
+            touchdown.time_s, touchdown.relative_vz_m_s
+        );
+    }
+}
