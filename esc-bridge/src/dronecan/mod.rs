@@ -20,7 +20,8 @@
 //!   (Multi-frame transfers and the CRC).
 //! - [`BitWriter`] / [`BitReader`] and the libcanard float16 routines: the
 //!   v0 serialisation rules (Bit packing; float16), which differ from Cyphal v1.
-//! - [`Message`] and the message types the bridge speaks (Data types).
+//! - [`Message`] and the message types the bridge speaks (Data types); their
+//!   data type IDs and short names in one table ([`data_type_name`]).
 //! - [`encode_transfer`] / [`Transmitter`] (segmentation, transfer-ID
 //!   counters) and [`Receiver`] (reassembly with libcanard's rules; Tail byte
 //!   and transfer IDs).
@@ -47,6 +48,7 @@ pub use frame::{
 pub use ids::{CanId, NodeId, Priority, TailByte, TransferId, TransferKind};
 pub use messages::{
     ArmingStatus, EscStatus, Message, NodeHealth, NodeMode, NodeStatus, RawCommand, SafetyState,
+    data_type_name,
 };
 pub use transport::{
     MAX_RECEIVED_DATA_TYPES, MAX_TRANSFER_FRAMES, MAX_TRANSFER_PAYLOAD_BYTES, RX_SLOT_COUNT,
