@@ -28,7 +28,7 @@ pub enum BenchError {
     /// A four-process run failed. Only the launcher's own message is
     /// printed, not its causes.
     #[error("{0}")]
-    Launch(LaunchError),
+    Launch(Box<LaunchError>),
     /// A Rerun recording could not be opened, fed or flushed.
     #[error(transparent)]
     Rerun(#[from] RecorderError),

@@ -73,5 +73,5 @@ pub(super) fn launch_measured(
         rerun,
     })
     .map(|outcome| outcome.timing)
-    .map_err(BenchError::Launch)
+    .map_err(|error| BenchError::Launch(Box::new(error)))
 }
