@@ -23,8 +23,8 @@ static TRACES_LEFT: AtomicU32 = AtomicU32::new(0);
 const MAX_TRACES: u32 = 8;
 
 /// The environment variable that turns tracing on for a process: each of
-/// the first [`MAX_TRACES`] allocations after [`trace_from_now`] prints its
-/// backtrace to standard error.
+/// the first eight (`MAX_TRACES`) allocations after [`trace_from_now`]
+/// prints its backtrace to standard error.
 pub const TRACE_ENV: &str = "QUADRIG_TRACE_LOOP_ALLOCATIONS";
 
 thread_local! {

@@ -11,6 +11,9 @@
 //! [`RECORD_WINDOW_TICKS`]; chain consumers drain their queue every tick.
 //! Each process has one event "inbox" that every producer of its inputs
 //! notifies, so a process blocks on one listener whatever its fan-in.
+//!
+//! Every failure is an [`IpcError`] naming the operation and the node,
+//! service or peer, with iceoryx2's error as its source.
 
 use core::time::Duration;
 
@@ -21,6 +24,10 @@ use iceoryx2::port::publisher::Publisher;
 use iceoryx2::port::subscriber::Subscriber;
 use iceoryx2::prelude::*;
 use rig_msgs::{ProcessRole, services};
+
+mod error;
+
+pub use error::{InvalidRigId, IpcError, RigService};
 
 /// The iceoryx2 service flavour of the rig: shared memory between processes.
 pub type Transport = ipc::Service;
@@ -37,26 +44,9 @@ pub const SUBSCRIBER_BUFFER: usize = RECORD_WINDOW_TICKS as usize + 8;
 /// this many ticks without dropping samples.
 pub const CHAIN_BUFFER: usize = 32;
 
-/// Why an iceoryx2 operation failed, with what was being done.
-#[derive(Debug, thiserror::Error)]
-#[error("iceoryx2: {action}: {detail}")]
-pub struct IpcError {
-    pub action: String,
-    pub detail: String,
-}
-
-impl IpcError {
-    fn new(action: impl Into<String>, detail: impl core::fmt::Debug) -> Self {
-        Self {
-            action: action.into(),
-            detail: format!("{detail:?}"),
-        }
-    }
-}
-
 /// Checks a rig id: 1–32 characters from `a-z`, `0-9`, `_`, `-`, because it
 /// becomes part of file names under `/dev/shm`.
-pub fn validate_rig_id(rig_id: &str) -> Result<(), String> {
+pub fn validate_rig_id(rig_id: &str) -> Result<(), InvalidRigId> {
     let valid = !rig_id.is_empty()
         && rig_id.len() <= 32
         && rig_id
@@ -65,9 +55,9 @@ pub fn validate_rig_id(rig_id: &str) -> Result<(), String> {
     if valid {
         Ok(())
     } else {
-        Err(format!(
-            "rig id `{rig_id}` is not allowed (1 to 32 characters from a-z, 0-9, '_' and '-')"
-        ))
+        Err(InvalidRigId {
+            rig_id: rig_id.to_owned(),
+        })
     }
 }
 
@@ -78,11 +68,11 @@ pub fn rig_prefix(rig_id: &str) -> String {
 
 /// iceoryx2 configuration of rig `rig_id`.
 pub fn rig_config(rig_id: &str) -> Result<Config, IpcError> {
-    validate_rig_id(rig_id).map_err(|message| IpcError::new("rig id", message))?;
+    validate_rig_id(rig_id)?;
     let mut config = Config::default();
     let prefix = rig_prefix(rig_id);
-    config.global.prefix = FileName::new(prefix.as_bytes())
-        .map_err(|error| IpcError::new(format!("prefix {prefix}"), error))?;
+    config.global.prefix =
+        FileName::new(prefix.as_bytes()).map_err(|source| IpcError::Prefix { prefix, source })?;
     Ok(config)
 }
 
@@ -97,11 +87,11 @@ pub fn cleanup_dead_nodes(config: &Config) -> Result<usize, IpcError> {
         }
         CallbackProgression::Continue
     })
-    .map_err(|error| IpcError::new("list nodes", error))?;
+    .map_err(|source| IpcError::ListNodes { source })?;
     let count = dead.len();
     for view in dead {
         view.try_remove_stale_resources()
-            .map_err(|error| IpcError::new("remove a dead node's resources", error))?;
+            .map_err(|source| IpcError::CleanupDeadNode { source })?;
     }
     Ok(count)
 }
@@ -116,35 +106,38 @@ impl RigNode {
     /// to the process (the launcher decides how a run stops).
     pub fn new(rig_id: &str, role: ProcessRole) -> Result<Self, IpcError> {
         let config = rig_config(rig_id)?;
-        let name = NodeName::new(role.name()).map_err(|error| IpcError::new("node name", error))?;
+        let name =
+            NodeName::new(role.name()).map_err(|source| IpcError::NodeName { role, source })?;
         let node = NodeBuilder::new()
             .name(&name)
             .signal_handling_mode(SignalHandlingMode::Disabled)
             .config(&config)
             .create::<Transport>()
-            .map_err(|error| IpcError::new(format!("create node {}", role.name()), error))?;
+            .map_err(|source| IpcError::CreateNode { role, source })?;
         Ok(Self { node })
     }
 
+    /// The iceoryx2 node itself, for what this module does not wrap.
     pub fn node(&self) -> &Node<Transport> {
         &self.node
     }
 
-    fn service_name(name: &str) -> Result<ServiceName, IpcError> {
-        ServiceName::new(name).map_err(|error| IpcError::new(format!("service name {name}"), error))
+    fn service_name(service: RigService, name: &str) -> Result<ServiceName, IpcError> {
+        ServiceName::new(name).map_err(|source| IpcError::ServiceName { service, source })
     }
 
     fn pub_sub<T: core::fmt::Debug + ZeroCopySend + Copy + 'static>(
         &self,
-        name: &str,
+        name: &'static str,
     ) -> Result<
         iceoryx2::service::port_factory::publish_subscribe::PortFactory<Transport, T, ()>,
         IpcError,
     > {
+        let service = RigService::Data(name);
         // Health has one publisher per process; everything else one.
         let publishers = if name == services::HEALTH { 8 } else { 2 };
         self.node
-            .service_builder(&Self::service_name(name)?)
+            .service_builder(&Self::service_name(service, name)?)
             .publish_subscribe::<T>()
             .max_publishers(publishers)
             .max_subscribers(6)
@@ -154,47 +147,54 @@ impl RigNode {
             .subscriber_max_borrowed_samples(2)
             .enable_safe_overflow(true)
             .open_or_create()
-            .map_err(|error| IpcError::new(format!("open service {name}"), error))
+            .map_err(|source| IpcError::OpenService { service, source })
     }
 
-    /// A publisher on data service `name`.
+    /// A publisher on data service `name` (one of [`services`]).
     pub fn publisher<T: core::fmt::Debug + ZeroCopySend + Copy + 'static>(
         &self,
-        name: &str,
+        name: &'static str,
     ) -> Result<Publisher<Transport, T, ()>, IpcError> {
         self.pub_sub::<T>(name)?
             .publisher_builder()
             .create()
-            .map_err(|error| IpcError::new(format!("publisher on {name}"), error))
+            .map_err(|source| IpcError::CreatePublisher {
+                service: RigService::Data(name),
+                source,
+            })
     }
 
-    /// A subscriber on data service `name` holding up to `buffer` samples.
+    /// A subscriber on data service `name` (one of [`services`]) holding up
+    /// to `buffer` samples.
     pub fn subscriber<T: core::fmt::Debug + ZeroCopySend + Copy + 'static>(
         &self,
-        name: &str,
+        name: &'static str,
         buffer: usize,
     ) -> Result<Subscriber<Transport, T, ()>, IpcError> {
         self.pub_sub::<T>(name)?
             .subscriber_builder()
             .buffer_size(buffer)
             .create()
-            .map_err(|error| IpcError::new(format!("subscriber on {name}"), error))
+            .map_err(|source| IpcError::CreateSubscriber {
+                service: RigService::Data(name),
+                source,
+            })
     }
 
     fn inbox_service(
         &self,
         role: ProcessRole,
     ) -> Result<iceoryx2::service::port_factory::event::PortFactory<Transport>, IpcError> {
-        let name = services::inbox(role);
+        let service = RigService::Inbox(role);
         self.node
-            .service_builder(&Self::service_name(&name)?)
+            .service_builder(&Self::service_name(service, &services::inbox(role))?)
             .event()
             .max_notifiers(8)
             .max_listeners(2)
             .max_nodes(8)
             .event_id_max_value(16)
             .open_or_create()
-            .map_err(|error| IpcError::new(format!("open event service {name}"), error))
+            .map_err(|source| IpcError::OpenEventService { service, source })
     }
 
     /// The listener on this process's own inbox.
@@ -203,10 +203,11 @@ impl RigNode {
             .inbox_service(role)?
             .listener_builder()
             .create()
-            .map_err(|error| {
-                IpcError::new(format!("listener on {}", services::inbox(role)), error)
+            .map_err(|source| IpcError::CreateListener {
+                service: RigService::Inbox(role),
+                source,
             })?;
-        Ok(Inbox { listener })
+        Ok(Inbox { listener, role })
     }
 
     /// A notifier that wakes `role`.
@@ -215,8 +216,9 @@ impl RigNode {
             .inbox_service(role)?
             .notifier_builder()
             .create()
-            .map_err(|error| {
-                IpcError::new(format!("notifier on {}", services::inbox(role)), error)
+            .map_err(|source| IpcError::CreateNotifier {
+                service: RigService::Inbox(role),
+                source,
             })?;
         Ok(Waker { notifier, role })
     }
@@ -225,6 +227,8 @@ impl RigNode {
 /// The event a process blocks on.
 pub struct Inbox {
     listener: Listener<Transport>,
+    /// Whose inbox it is (for errors).
+    role: ProcessRole,
 }
 
 impl Inbox {
@@ -241,22 +245,23 @@ impl Inbox {
     /// receive timeouts up to its clock tick (1–4 ms): use this for waits
     /// whose exact end does not matter, never for pacing.
     pub fn wait(&self, timeout: Duration) -> Result<bool, IpcError> {
+        let service = RigService::Inbox(self.role);
         if timeout < Duration::from_micros(1) {
             let drained = self
                 .listener
                 .try_wait(|_| {})
-                .map_err(|error| IpcError::new("drain inbox", error))?;
+                .map_err(|source| IpcError::Drain { service, source })?;
             return Ok(drained > 0);
         }
         let woken = match self.listener.timed_wait(|_| {}, timeout) {
             Ok(count) => count,
             Err(ListenerWaitError::InterruptSignal) => return Ok(false),
-            Err(error) => return Err(IpcError::new("wait on inbox", error)),
+            Err(source) => return Err(IpcError::Wait { service, source }),
         };
         let drained = self
             .listener
             .try_wait(|_| {})
-            .map_err(|error| IpcError::new("drain inbox", error))?;
+            .map_err(|source| IpcError::Drain { service, source })?;
         Ok(woken + drained > 0)
     }
 }
@@ -268,40 +273,46 @@ pub struct Waker {
 }
 
 impl Waker {
+    /// Notifies the process's inbox (the notification only wakes it; the
+    /// data travels on the data services).
     pub fn wake(&self) -> Result<(), IpcError> {
         self.notifier
             .notify()
             .map(|_| ())
-            .map_err(|error| IpcError::new(format!("notify {}", self.role.name()), error))
+            .map_err(|source| IpcError::Notify {
+                peer: self.role,
+                source,
+            })
     }
 }
 
 /// Publishes a copy of `value` (the messages are small `Copy` structs; the
-/// copy into the loaned slot is the only copy on the way).
+/// copy into the loaned slot is the only copy on the way). `what` names the
+/// message in an error.
 pub fn send<T: core::fmt::Debug + ZeroCopySend + Copy + 'static>(
     publisher: &Publisher<Transport, T, ()>,
     value: T,
-    what: &str,
+    what: &'static str,
 ) -> Result<(), IpcError> {
     let sample = publisher
         .loan_uninit()
-        .map_err(|error| IpcError::new(format!("loan {what}"), error))?;
+        .map_err(|source| IpcError::Loan { what, source })?;
     sample
         .write_payload(value)
         .send()
         .map(|_| ())
-        .map_err(|error| IpcError::new(format!("send {what}"), error))
+        .map_err(|source| IpcError::SendSample { what, source })
 }
 
-/// Takes the next sample, copied out.
+/// Takes the next sample, copied out. `what` names the message in an error.
 pub fn receive<T: core::fmt::Debug + ZeroCopySend + Copy + 'static>(
     subscriber: &Subscriber<Transport, T, ()>,
-    what: &str,
+    what: &'static str,
 ) -> Result<Option<T>, IpcError> {
     subscriber
         .receive()
         .map(|sample| sample.map(|sample| *sample.payload()))
-        .map_err(|error| IpcError::new(format!("receive {what}"), error))
+        .map_err(|source| IpcError::ReceiveSample { what, source })
 }
 
 #[cfg(test)]
@@ -312,7 +323,11 @@ mod tests {
     fn rig_ids_are_checked() {
         assert!(validate_rig_id("bench_1").is_ok());
         assert!(validate_rig_id("").is_err());
-        assert!(validate_rig_id("Rig/1").unwrap_err().contains("a-z"));
+        let error = validate_rig_id("Rig/1").unwrap_err();
+        assert_eq!(
+            error.to_string(),
+            "rig id `Rig/1` is not allowed (1 to 32 characters from a-z, 0-9, '_' and '-')"
+        );
         assert_eq!(rig_prefix("7"), "rig_7_");
     }
 }

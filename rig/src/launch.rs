@@ -294,7 +294,7 @@ fn drain<T: core::fmt::Debug + ZeroCopySend + Copy + Stamped + 'static>(
     subscriber: &Subscriber<Transport, T, ()>,
     queue: &mut VecDeque<T>,
     last_seen: &mut Option<u64>,
-    what: &str,
+    what: &'static str,
 ) -> Result<(), ipc::IpcError> {
     while let Some(sample) = ipc::receive(subscriber, what)? {
         *last_seen = Some(sample.stamp().tick);
@@ -643,10 +643,7 @@ pub fn launch(options: LaunchOptions<'_>) -> Result<RunOutcome, LaunchError> {
         }
         CallbackProgression::Continue
     })
-    .map_err(|error| ipc::IpcError {
-        action: "list nodes".to_string(),
-        detail: format!("{error:?}"),
-    })?;
+    .map_err(|source| ipc::IpcError::ListNodes { source })?;
     if alive > 0 {
         return Err(LaunchError::RigInUse {
             rig_id: run.rig_id.clone(),

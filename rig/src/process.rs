@@ -225,7 +225,7 @@ pub enum ResolveError {
     #[error(transparent)]
     Scenario(#[from] ScenarioError),
     #[error("{0}")]
-    RigId(String),
+    RigId(ipc::InvalidRigId),
     #[error("cannot serialise the resolved scenario for its hash: {0}")]
     Hash(String),
     #[error(
@@ -829,7 +829,7 @@ pub fn relay_loop<In, Out>(
     start: &RunControl,
     role: ProcessRole,
     (input, peer): (&Subscriber<Transport, In, ()>, ProcessRole),
-    (output, what): (&Publisher<Transport, Out, ()>, &str),
+    (output, what): (&Publisher<Transport, Out, ()>, &'static str),
     next: &Waker,
     mut compute: impl FnMut(&In) -> Result<Out, ProcessError>,
 ) -> Result<TimingReport, ProcessError>
