@@ -3,8 +3,12 @@
 //! statistics ([`realtime`]), the resolved run the launcher hands each
 //! process ([`handover`]), the connected process and its bounded waits
 //! ([`shell`]), its tick timing ([`tick_timing`]) and its life from start
-//! to exit ([`process`]). The cores (plant, disturbance, controller, ESC)
-//! never see any of this.
+//! to exit ([`process`]), how its ticks are paced ([`pacing`]), and the
+//! allocation counter that checks the tick loops allocate nothing
+//! ([`alloc`]). The cores (plant, disturbance, controller, ESC) never see
+//! any of this.
+
+#![warn(missing_docs)]
 
 pub mod alloc;
 pub mod handover;

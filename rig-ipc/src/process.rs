@@ -134,7 +134,7 @@ pub fn relay_loop<In, Out>(
     start: &RunControl,
     role: ProcessRole,
     input: (&Subscriber<Transport, In, ()>, ProcessRole),
-    output: (&Publisher<Transport, Out, ()>, &str),
+    output: (&Publisher<Transport, Out, ()>, &'static str),
     next: &Waker,
     compute: impl FnMut(&In) -> Result<Out, ProcessError>,
 ) -> Result<TimingReport, ProcessError>
@@ -179,7 +179,7 @@ pub fn relay_ticks<P, In, Out>(
     pacing: &P,
     role: ProcessRole,
     (input, peer): (&Subscriber<Transport, In, ()>, ProcessRole),
-    (output, what): (&Publisher<Transport, Out, ()>, &str),
+    (output, what): (&Publisher<Transport, Out, ()>, &'static str),
     next: &Waker,
     mut compute: impl FnMut(&In) -> Result<Out, ProcessError>,
 ) -> Result<TimingReport, ProcessError>

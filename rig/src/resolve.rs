@@ -184,7 +184,7 @@ pub enum ResolveError {
     #[error(transparent)]
     Scenario(#[from] ScenarioError),
     #[error("{0}")]
-    RigId(String),
+    RigId(ipc::InvalidRigId),
     #[error("cannot serialise the resolved scenario for its hash: {0}")]
     Hash(#[source] toml::ser::Error),
     #[error(

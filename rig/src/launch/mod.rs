@@ -342,10 +342,7 @@ pub fn launch(options: LaunchOptions<'_>) -> Result<RunOutcome, LaunchError> {
         }
         CallbackProgression::Continue
     })
-    .map_err(|error| ipc::IpcError {
-        action: "list nodes".to_string(),
-        detail: format!("{error:?}"),
-    })?;
+    .map_err(|source| ipc::IpcError::ListNodes { source })?;
     if alive > 0 {
         return Err(LaunchError::RigInUse {
             rig_id: run.plan.rig_id.clone(),

@@ -33,7 +33,7 @@ pub(super) fn drain<T: core::fmt::Debug + ZeroCopySend + Copy + Stamped + 'stati
     subscriber: &Subscriber<Transport, T, ()>,
     queue: &mut VecDeque<T>,
     last_seen: &mut Option<u64>,
-    what: &str,
+    what: &'static str,
 ) -> Result<(), ipc::IpcError> {
     while let Some(sample) = ipc::receive(subscriber, what)? {
         *last_seen = Some(sample.stamp().tick);
