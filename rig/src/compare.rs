@@ -14,7 +14,7 @@ use controller_proc::ControllerKind;
 
 use crate::metrics::{AttitudeAxisMetrics, RunMetrics};
 use crate::plot::{Series, comparison_figure};
-use crate::rerun_log::{Delivery, RecorderError, RerunRecorder, RerunSession};
+use crate::rerun::{Delivery, RecorderError, RerunRecorder, RerunSession};
 use crate::run::{RunError, RunOptions, RunResult, run};
 use crate::scenario::{AttitudeAxis, Scenario};
 

@@ -47,7 +47,7 @@ use serde::Serialize;
 
 use crate::metrics::{MetricsAccumulator, RunMetrics};
 use crate::process::{CanArgs, ResolveError, ResolvedRun, RunArgs};
-use crate::rerun_log::{RecordSummary, RecorderError, RerunRecorder};
+use crate::rerun::{RecordSummary, RecorderError, RerunRecorder};
 use crate::sim::{TickRecord, build_disturbance};
 use crate::telemetry::TelemetryWriter;
 

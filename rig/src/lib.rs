@@ -3,13 +3,11 @@
 //! command-line shell around it.
 
 pub mod compare;
-pub mod direct_file;
 pub mod launch;
 pub mod metrics;
 pub mod plot;
 pub mod process;
-pub mod rerun_log;
-pub mod rrd_sink;
+pub mod rerun;
 pub mod run;
 pub mod scenario;
 pub mod sim;

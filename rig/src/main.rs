@@ -15,7 +15,7 @@ use rig::compare::{self, CompareError, Comparison};
 use rig::launch::{CanLaunch, LaunchOptions, launch};
 use rig::metrics::RunMetrics;
 use rig::process::{CanArgs, RunArgs};
-use rig::rerun_log::{Delivery, RerunRecorder, RerunSession, RerunSink};
+use rig::rerun::{Delivery, RerunRecorder, RerunSession, RerunSink};
 use rig::run::{RunError, RunOptions, run};
 use rig::scenario::{ControllerChoice, Scenario};
 
@@ -164,7 +164,7 @@ struct RerunArgs {
 impl RerunArgs {
     /// The sinks, validated before anything runs.
     fn sinks(&self) -> Result<Vec<RerunSink>, Failure> {
-        rig::rerun_log::parse_sinks(&self.rerun)
+        rig::rerun::parse_sinks(&self.rerun)
             .map_err(|message| Failure::input(anyhow::anyhow!(message)))
     }
 }
@@ -382,7 +382,7 @@ mod bench {
     use rig::sim::Simulation;
     use serde::Serialize;
 
-    use rig::rerun_log::{Delivery, RerunRecorder, RerunSession, RerunSink};
+    use rig::rerun::{Delivery, RerunRecorder, RerunSession, RerunSink};
 
     use super::{Failure, load};
 
@@ -1173,7 +1173,7 @@ fn report(scenarios: &Path, out: &Path, readme: &Path) -> Result<(), Failure> {
 
 fn main() -> ExitCode {
     // Before any thread starts: the mallopt(3) settings are process-wide.
-    rig::rrd_sink::keep_large_buffers_in_heap();
+    rig::rerun::keep_large_buffers_in_heap();
     match execute(Cli::parse().command) {
         Ok(()) => ExitCode::SUCCESS,
         Err(failure) => {

@@ -10,7 +10,7 @@ use std::path::{Path, PathBuf};
 use std::process::Command;
 use std::time::{Duration, Instant};
 
-use rig::rerun_log::{SERIES_ENTITY, series, series_component, series_names_component};
+use rig::rerun::{SERIES_ENTITY, series, series_component, series_names_component};
 use rig_tests::{remove_rig_files, rig, rig_run, scenario_path, scratch_dir, unique_rig_id};
 
 fn rerun_cli() -> PathBuf {

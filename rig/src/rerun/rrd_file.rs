@@ -27,11 +27,12 @@ use std::sync::{Arc, Mutex};
 use std::time::Duration;
 
 use rerun::external::re_build_info::CrateVersion;
-use rerun::external::re_log_encoding::{Encoder, rrd::EncodingOptions};
+use rerun::external::re_log_encoding::{EncodeError, Encoder, rrd::EncodingOptions};
 use rerun::external::re_log_types::LogMsg;
 use rerun::sink::{LogSink, SinkFlushError};
 
-use crate::direct_file::DirectFile;
+use super::direct_file::DirectFile;
+use super::resources::lower_own_priority;
 
 /// Messages (chunks) queued in front of the writer: about five lockstep
 /// batches when a viewer is also streamed to (4–5 chunks of up to 10 000
@@ -40,12 +41,71 @@ use crate::direct_file::DirectFile;
 /// the control loop.
 const QUEUE_MESSAGES: usize = 24;
 
-/// nice(2) value of every recording thread: the lowest priority.
-const RECORDING_NICE: libc::c_int = 19;
+/// Why an `.rrd` file could not be written. A failed write is kept and
+/// reported again by every later append, flush and the close, so the error
+/// is `Clone` (its sources are shared).
+#[derive(Clone, Debug, thiserror::Error)]
+pub enum RrdError {
+    /// The file could not be created.
+    #[error("cannot create {}: {source}", path.display())]
+    Create {
+        /// The file.
+        path: PathBuf,
+        /// Why.
+        #[source]
+        source: Arc<std::io::Error>,
+    },
+    /// Encoding or writing a message (or the stream header) failed.
+    #[error("cannot write {}: {source}", path.display())]
+    Write {
+        /// The file.
+        path: PathBuf,
+        /// The encoder's error.
+        #[source]
+        source: Arc<EncodeError>,
+    },
+    /// A message came after the close had taken the encoder: it is lost.
+    #[error("cannot write {}: already closed", path.display())]
+    Closed {
+        /// The file.
+        path: PathBuf,
+    },
+    /// The writer thread is gone (it panicked, or the queue was closed).
+    #[error("cannot write {}: the .rrd writer thread stopped", path.display())]
+    WriterStopped {
+        /// The file.
+        path: PathBuf,
+    },
+    /// The writer thread could not be started.
+    #[error("cannot start the .rrd writer thread: {source}")]
+    StartWriter {
+        /// Why.
+        #[source]
+        source: Arc<std::io::Error>,
+    },
+    /// The footer could not be encoded, or the encoder let go of the file.
+    #[error("cannot finish {}: {source}", path.display())]
+    Footer {
+        /// The file.
+        path: PathBuf,
+        /// The encoder's error.
+        #[source]
+        source: Arc<EncodeError>,
+    },
+    /// The last bytes (the footer) could not be written to the file.
+    #[error("cannot finish {}: {source}", path.display())]
+    LastWrite {
+        /// The file.
+        path: PathBuf,
+        /// Why.
+        #[source]
+        source: Arc<std::io::Error>,
+    },
+}
 
 enum Command {
     Write(Box<LogMsg>),
-    Flush(SyncSender<Result<(), String>>),
+    Flush(SyncSender<Result<(), RrdError>>),
 }
 
 /// Writes one `.rrd` file; see the module docs. Given to the recording
@@ -84,15 +144,17 @@ struct Shared {
     writer: Mutex<Option<std::thread::JoinHandle<()>>>,
     encoder: SharedEncoder,
     /// The first write error.
-    failure: Mutex<Option<String>>,
+    failure: Mutex<Option<RrdError>>,
 }
 
 impl RrdFileSink {
     /// Creates (truncates) `path`, writes the stream header and starts the
     /// writer thread.
-    pub fn create(path: &Path) -> Result<(Self, RrdFile), String> {
-        let file = DirectFile::create(path)
-            .map_err(|error| format!("cannot create {}: {error}", path.display()))?;
+    pub fn create(path: &Path) -> Result<(Self, RrdFile), RrdError> {
+        let file = DirectFile::create(path).map_err(|source| RrdError::Create {
+            path: path.to_path_buf(),
+            source: Arc::new(source),
+        })?;
         Self::start(file, path)
     }
 
@@ -100,18 +162,20 @@ impl RrdFileSink {
     fn start<W: std::io::Write + Send + 'static>(
         writer: W,
         path: &Path,
-    ) -> Result<(Self, RrdFile), String> {
+    ) -> Result<(Self, RrdFile), RrdError> {
+        let write_failed = |source| RrdError::Write {
+            path: path.to_path_buf(),
+            source: Arc::new(source),
+        };
         let mut encoder = Encoder::new_eager(
             CrateVersion::LOCAL,
             EncodingOptions::PROTOBUF_UNCOMPRESSED,
             Box::new(writer) as Box<dyn std::io::Write + Send>,
         )
-        .map_err(|error| format!("cannot write {}: {error}", path.display()))?;
+        .map_err(write_failed)?;
         // The header may sit in the writer's block: write it now, so an
         // unwritable file is refused here, before the run.
-        encoder
-            .flush_blocking()
-            .map_err(|error| format!("cannot write {}: {error}", path.display()))?;
+        encoder.flush_blocking().map_err(write_failed)?;
         let (commands, queue) = std::sync::mpsc::sync_channel(QUEUE_MESSAGES);
         let shared = Arc::new(Shared {
             path: path.to_path_buf(),
@@ -125,7 +189,9 @@ impl RrdFileSink {
             std::thread::Builder::new()
                 .name("rrd-writer".to_string())
                 .spawn(move || write_loop(&queue, &shared))
-                .map_err(|error| format!("cannot start the .rrd writer thread: {error}"))?
+                .map_err(|source| RrdError::StartWriter {
+                    source: Arc::new(source),
+                })?
         };
         if let Ok(mut slot) = shared.writer.lock() {
             *slot = Some(writer);
@@ -142,19 +208,18 @@ impl RrdFileSink {
 impl Shared {
     /// Appends `message` unless an earlier write failed; a failure is kept
     /// (the first one) and returned.
-    fn append(&self, message: &LogMsg) -> Result<(), String> {
+    fn append(&self, message: &LogMsg) -> Result<(), RrdError> {
         match self.with_encoder(|encoder| encoder.append(message))? {
             Some(_) => Ok(()),
             // Appended after the close took the encoder: lost, so the close
             // must not report success.
-            None => Err(self.failed(format!(
-                "cannot write {}: already closed",
-                self.path.display()
-            ))),
+            None => Err(self.failed(RrdError::Closed {
+                path: self.path.clone(),
+            })),
         }
     }
 
-    fn flush(&self) -> Result<(), String> {
+    fn flush(&self) -> Result<(), RrdError> {
         self.with_encoder(|encoder| encoder.flush_blocking())
             .map(|_| ())
     }
@@ -162,10 +227,10 @@ impl Shared {
     /// Runs `write` on the file's encoder unless a write failed before (that
     /// failure is returned); a new failure is kept. `None`: the close has
     /// taken the encoder.
-    fn with_encoder<T, E: std::fmt::Display>(
+    fn with_encoder<T>(
         &self,
-        write: impl FnOnce(&mut FileEncoder) -> Result<T, E>,
-    ) -> Result<Option<T>, String> {
+        write: impl FnOnce(&mut FileEncoder) -> Result<T, EncodeError>,
+    ) -> Result<Option<T>, RrdError> {
         if let Some(failure) = self.failure() {
             return Err(failure);
         }
@@ -176,41 +241,43 @@ impl Shared {
         let Some(encoder) = encoder.as_mut() else {
             return Ok(None);
         };
-        write(encoder)
-            .map(Some)
-            .map_err(|error| self.failed(format!("cannot write {}: {error}", self.path.display())))
+        write(encoder).map(Some).map_err(|source| {
+            self.failed(RrdError::Write {
+                path: self.path.clone(),
+                source: Arc::new(source),
+            })
+        })
     }
 
-    /// Keeps `message` as the file's failure (unless one came first) and
+    /// Keeps `error` as the file's failure (unless one came first) and
     /// hands it back.
-    fn failed(&self, message: String) -> String {
-        self.fail(message.clone());
-        message
+    fn failed(&self, error: RrdError) -> RrdError {
+        self.fail(error.clone());
+        error
     }
 
     fn sender(&self) -> Option<SyncSender<Command>> {
         self.commands.lock().ok()?.clone()
     }
 
-    fn fail(&self, message: String) {
+    fn fail(&self, error: RrdError) {
         if let Ok(mut failure) = self.failure.lock() {
-            failure.get_or_insert(message);
+            failure.get_or_insert(error);
         }
     }
 
-    fn failure(&self) -> Option<String> {
+    fn failure(&self) -> Option<RrdError> {
         self.failure.lock().ok().and_then(|failure| failure.clone())
     }
 
-    fn stopped(&self) -> String {
-        format!(
-            "cannot write {}: the .rrd writer thread stopped",
-            self.path.display()
-        )
+    fn stopped(&self) -> RrdError {
+        RrdError::WriterStopped {
+            path: self.path.clone(),
+        }
     }
 
     /// Closes the queue, lets the writer drain it and write the footer.
-    fn close(&self) -> Result<(), String> {
+    fn close(&self) -> Result<(), RrdError> {
         if let Ok(mut commands) = self.commands.lock() {
             commands.take();
         }
@@ -228,7 +295,7 @@ impl RrdFile {
     /// Waits for everything queued to be written, writes the footer and
     /// closes the file. Call after the recording stream's last flush and
     /// once every [`RrdAppender`] user (recorder) has finished.
-    pub fn close(self) -> Result<(), String> {
+    pub fn close(self) -> Result<(), RrdError> {
         self.shared.close()
     }
 
@@ -243,53 +310,8 @@ impl RrdFile {
 impl RrdAppender {
     /// Encodes and writes `message` on the calling thread. The first failed
     /// write is returned here and by every later call, flush and close.
-    pub fn append(&self, message: &LogMsg) -> Result<(), String> {
+    pub fn append(&self, message: &LogMsg) -> Result<(), RrdError> {
         self.shared.append(message)
-    }
-}
-
-/// Largest allocation glibc serves from its heaps instead of a fresh
-/// mapping (glibc's own ceiling on 64-bit); set, it also stops glibc from
-/// moving the threshold on its own.
-#[cfg(all(target_os = "linux", target_env = "gnu", target_pointer_width = "64"))]
-const HEAP_SERVED_BYTES: libc::c_int = 32 << 20;
-
-/// Free memory at the top of a heap that glibc keeps instead of handing it
-/// back to the kernel.
-#[cfg(all(target_os = "linux", target_env = "gnu", target_pointer_width = "64"))]
-const HEAP_KEPT_BYTES: libc::c_int = 256 << 20;
-
-/// Keeps the recording's large buffers (a batch's columns, the encoded
-/// chunks: 0.1–3 MB each, new every batch) in the heap.
-///
-/// By default glibc hands free memory at the top of a thread's heap back to
-/// the kernel once more than its trim threshold is free, so the next
-/// batch's buffers fault their pages in again: `rig sim … --duration-s 100
-/// --rerun save` had 11 800 page faults (and 24 `madvise` calls) without
-/// this, 3 000 (and 5) with it. Call before any thread starts; best effort
-/// (a refused setting only costs speed), glibc on 64-bit Linux only.
-pub fn keep_large_buffers_in_heap() {
-    #[cfg(all(target_os = "linux", target_env = "gnu", target_pointer_width = "64"))]
-    // SAFETY: mallopt only changes allocator parameters; no memory passed.
-    unsafe {
-        libc::mallopt(libc::M_MMAP_THRESHOLD, HEAP_SERVED_BYTES);
-        libc::mallopt(libc::M_TRIM_THRESHOLD, HEAP_KEPT_BYTES);
-    }
-}
-
-/// Lowers the calling thread to the recording's priority, nice 19.
-///
-/// Recording is throughput work beside a control loop: on a loaded machine
-/// (the lockstep rig keeps every core busy) it should take the CPU the rig
-/// leaves over, not preempt it. Lockstep still loses nothing (the queues in
-/// front of the recording apply backpressure); realtime drops and counts.
-/// On Linux nice values are per thread, and threads inherit their creator's.
-pub fn lower_own_priority() {
-    // SAFETY: plain syscalls on the calling thread's id; no memory passed.
-    unsafe {
-        let tid = libc::syscall(libc::SYS_gettid) as libc::id_t;
-        // Best effort: at normal priority recording only competes more.
-        libc::setpriority(libc::PRIO_PROCESS, tid, RECORDING_NICE);
     }
 }
 
@@ -320,18 +342,22 @@ fn write_loop(queue: &Receiver<Command>, shared: &Shared) {
         shared.fail(shared.stopped());
         return;
     };
+    let path = || shared.path.clone();
     let finished = encoder
         .finish()
-        .map_err(|error| error.to_string())
-        .and_then(|()| {
-            encoder
-                .into_inner()
-                .map_err(|error| error.to_string())?
-                .flush()
-                .map_err(|error| error.to_string())
+        .and_then(|()| encoder.into_inner())
+        .map_err(|source| RrdError::Footer {
+            path: path(),
+            source: Arc::new(source),
+        })
+        .and_then(|mut file| {
+            file.flush().map_err(|source| RrdError::LastWrite {
+                path: path(),
+                source: Arc::new(source),
+            })
         });
     if let Err(error) = finished {
-        shared.fail(format!("cannot finish {}: {error}", shared.path.display()));
+        shared.fail(error);
     }
 }
 
@@ -358,10 +384,12 @@ impl LogSink for RrdFileSink {
             return Err(SinkFlushError::Timeout);
         }
         match self.shared.failure() {
-            Some(message) => Err(SinkFlushError::Failed { message }),
+            Some(error) => Err(SinkFlushError::Failed {
+                message: error.to_string(),
+            }),
             None if queued => Ok(()),
             None => Err(SinkFlushError::Failed {
-                message: self.shared.stopped(),
+                message: self.shared.stopped().to_string(),
             }),
         }
     }
@@ -419,11 +447,15 @@ mod tests {
     #[test]
     fn a_file_that_cannot_be_written_is_refused_at_creation() {
         // /dev/full opens, then fails the stream header with ENOSPC.
-        let error = RrdFileSink::create(Path::new("/dev/full")).err().unwrap();
+        let error = RrdFileSink::create(Path::new("/dev/full"))
+            .err()
+            .unwrap()
+            .to_string();
         assert!(error.contains("/dev/full"), "{error}");
         let error = RrdFileSink::create(Path::new("/nonexistent-dir/run.rrd"))
             .err()
-            .unwrap();
+            .unwrap()
+            .to_string();
         assert!(
             error.contains("cannot create /nonexistent-dir/run.rrd"),
             "{error}"
@@ -441,7 +473,7 @@ mod tests {
             Ok(()) => panic!("a flush after failed writes succeeded"),
         }
         drop(stream);
-        let error = file.close().unwrap_err();
+        let error = file.close().unwrap_err().to_string();
         assert!(error.contains("cannot write full-disk.rrd"), "{error}");
     }
 
@@ -463,14 +495,17 @@ mod tests {
         let message = LogMsg::ArrowMsg(store_id, chunk.to_arrow_msg().unwrap());
         let error = (0..1000)
             .find_map(|_| appender.append(&message).err())
-            .expect("a full disk fails a direct append");
+            .expect("a full disk fails a direct append")
+            .to_string();
         assert!(
             error.contains("cannot write full-disk-direct.rrd"),
             "{error}"
         );
-        assert_eq!(appender.append(&message), Err(error.clone()), "kept");
+        let again = appender.append(&message).map_err(|error| error.to_string());
+        assert_eq!(again, Err(error.clone()), "kept");
         drop(stream);
-        assert_eq!(file.close(), Err(error));
+        let closed = file.close().map_err(|error| error.to_string());
+        assert_eq!(closed, Err(error));
     }
 
     #[test]
