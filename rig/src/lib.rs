@@ -6,13 +6,11 @@
 
 pub mod bench;
 pub mod compare;
-pub mod direct_file;
 pub mod launch;
 pub mod metrics;
 pub mod plot;
-pub mod rerun_log;
+pub mod rerun;
 pub mod resolve;
-pub mod rrd_sink;
 pub mod run;
 pub mod sim;
 pub mod telemetry;

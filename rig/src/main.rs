@@ -15,7 +15,7 @@ use cli::{Cli, Command, Failure};
 
 fn main() -> ExitCode {
     // Before any thread starts: the mallopt(3) settings are process-wide.
-    rig::rrd_sink::keep_large_buffers_in_heap();
+    rig::rerun::keep_large_buffers_in_heap();
     match execute(Cli::parse().command) {
         Ok(()) => ExitCode::SUCCESS,
         Err(failure) => {

@@ -9,7 +9,7 @@ use rig_ipc::realtime::RealtimeError;
 use rig_msgs::InvalidField;
 
 use crate::launch::LaunchError;
-use crate::rerun_log::RecorderError;
+use crate::rerun::RecorderError;
 use rig_scenario::ScenarioError;
 
 /// Why a benchmark failed.

@@ -9,7 +9,7 @@ use clap::Parser;
 
 use super::BenchError;
 use crate::launch::{LaunchOptions, READY_TIMEOUT, RunTiming, launch};
-use crate::rerun_log::RerunRecorder;
+use crate::rerun::RerunRecorder;
 use crate::resolve::RunArgs;
 use crate::sim::Simulation;
 use rig_scenario::Scenario;

@@ -8,7 +8,7 @@ use std::time::Instant;
 use super::lockstep::{launch_measured, rig_argv};
 use super::report::RerunCost;
 use super::{BenchError, BenchOptions};
-use crate::rerun_log::{Delivery, RerunRecorder, RerunSession, RerunSink};
+use crate::rerun::{Delivery, RerunRecorder, RerunSession, RerunSink};
 use crate::sim::{Simulation, TickRecord};
 use rig_scenario::Scenario;
 

@@ -1,7 +1,7 @@
 //! `--rerun`: the Rerun sinks a verb streams to, shared by `sim`, `compare`
 //! and `run`.
 
-use rig::rerun_log::RerunSink;
+use rig::rerun::RerunSink;
 
 use super::Failure;
 
@@ -18,7 +18,7 @@ pub struct RerunArgs {
 impl RerunArgs {
     /// The sinks, validated before anything runs.
     pub fn sinks(&self) -> Result<Vec<RerunSink>, Failure> {
-        rig::rerun_log::parse_sinks(&self.rerun)
+        rig::rerun::parse_sinks(&self.rerun)
             .map_err(|message| Failure::input(anyhow::anyhow!(message)))
     }
 }

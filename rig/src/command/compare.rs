@@ -6,7 +6,7 @@ use std::path::{Path, PathBuf};
 use std::time::Instant;
 
 use rig::compare::{self, Comparison};
-use rig::rerun_log::RerunSink;
+use rig::rerun::RerunSink;
 
 use super::{load, open_session};
 use crate::cli::{Failure, RerunArgs};

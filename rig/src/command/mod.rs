@@ -13,7 +13,7 @@ use std::path::Path;
 
 use indicatif::{ProgressBar, ProgressStyle};
 use rig::metrics::RunMetrics;
-use rig::rerun_log::{RerunSession, RerunSink};
+use rig::rerun::{RerunSession, RerunSink};
 use rig_scenario::Scenario;
 
 use crate::cli::Failure;

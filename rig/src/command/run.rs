@@ -6,7 +6,7 @@ use std::path::{Path, PathBuf};
 use std::time::Duration;
 
 use rig::launch::{CanLaunch, LaunchOptions, launch};
-use rig::rerun_log::{Delivery, RerunRecorder, RerunSession, RerunSink};
+use rig::rerun::{Delivery, RerunRecorder, RerunSession, RerunSink};
 use rig::resolve::{CanArgs, ModeArg, RunArgs};
 
 use super::{load, open_session, print_summary, progress_bar};

@@ -4,7 +4,7 @@
 use std::path::{Path, PathBuf};
 use std::time::Instant;
 
-use rig::rerun_log::{Delivery, RerunRecorder};
+use rig::rerun::{Delivery, RerunRecorder};
 use rig::run::{RunOptions, run};
 use rig_scenario::ControllerChoice;
 

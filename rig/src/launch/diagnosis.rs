@@ -51,8 +51,22 @@ pub(super) fn reported_failure(process: &Process) -> Option<ReportedFailure> {
     })
 }
 
-/// How long, after the first sign of trouble, other processes get to report.
+/// How long, after the first sign of trouble, other processes get at least
+/// to report (the launcher waits up to the input timeout if that is longer;
+/// see [`settle_time`]).
 pub(super) const DIAGNOSIS_SETTLE: Duration = Duration::from_millis(300);
+
+/// How long the other processes get to report after the first sign of
+/// trouble. A process nearer the fault started its wait for the missing
+/// input later than the plant did, by the chain's hops, and reports up to
+/// that much later (a missing ESC: the plant times out waiting for the
+/// bridge, the bridge a few hops later waiting for the ESC). A hop longer
+/// than the input timeout would itself have timed out, so waiting the
+/// input timeout always lets the culprit's own report in; the wait ends as
+/// soon as every process has reported or exited.
+pub(super) fn settle_time(input_timeout: Duration) -> Duration {
+    DIAGNOSIS_SETTLE.max(input_timeout)
+}
 
 /// A child died before finishing, or a process reported a failure.
 pub(super) fn something_wrong(processes: &[Process]) -> bool {

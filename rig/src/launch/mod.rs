@@ -46,7 +46,7 @@ use rig_msgs::{BadCode, Health, ProcessRole, RecorderProgress, RunControl, RunMo
 use serde::Serialize;
 
 use crate::metrics::RunMetrics;
-use crate::rerun_log::{RecorderError, RerunRecorder};
+use crate::rerun::{RecorderError, RerunRecorder};
 use crate::resolve::{CanArgs, ResolveError, RunArgs};
 use rig_ipc::handover::HandoverError;
 

@@ -2,7 +2,7 @@
 
 use serde::Serialize;
 
-use crate::rerun_log::RecordSummary;
+use crate::rerun::RecordSummary;
 
 /// Everything that ends up in `timing.json`.
 #[derive(Debug, Serialize)]

@@ -14,13 +14,13 @@ use rig_msgs::{
 };
 
 use crate::metrics::MetricsAccumulator;
-use crate::rerun_log::{RecordSummary, RerunRecorder};
+use crate::rerun::{RecordSummary, RerunRecorder};
 use crate::resolve::ResolvedRun;
 use crate::telemetry::TelemetryWriter;
 
 use super::children::{Process, send_control};
 use super::diagnosis::{
-    DIAGNOSIS_SETTLE, all_settled, diagnose, read_health, reported_failure, something_wrong,
+    all_settled, diagnose, read_health, reported_failure, settle_time, something_wrong,
     stall_report,
 };
 use super::recorder::Recorder;
@@ -144,7 +144,7 @@ pub(super) fn supervise(
         if something_wrong(processes) {
             // Give the other processes a moment to report too: the first
             // report is often a downstream symptom, not the cause.
-            let settle_until = Instant::now() + DIAGNOSIS_SETTLE;
+            let settle_until = Instant::now() + settle_time(run.plan.input_timeout());
             while Instant::now() < settle_until && !all_settled(processes) {
                 inbox.wait(Duration::from_millis(2))?;
                 for process in processes.iter_mut() {
