@@ -1,10 +1,10 @@
 #!/usr/bin/env bash
 # Every test of the project (the README's test command):
 #  1. installs what the tests need (idempotent; scripts/install-test-deps.sh),
-#  2. builds everything once: every test binary of the workspace and the rig
-#     binaries the tests start, with one feature set (a plain
-#     `cargo build --release --workspace` afterwards compiles nothing; this
-#     script checks that it does not),
+#  2. builds everything once, with one feature set: the rig binaries the
+#     tests start (`cargo build --release --workspace`, the README's build),
+#     then every test binary of the workspace, which must compile no
+#     dependency again (this script checks that),
 #  3. runs the tiers, each whatever the others did:
 #     - vendor:    vendor/iceoryx2 is its crates.io release plus our patch;
 #     - workspace: `cargo test --workspace --release --no-fail-fast`;
@@ -82,27 +82,26 @@ fail_tier() {
     failed_tiers=$((failed_tiers + 1))
 }
 
-echo "== build: cargo test --workspace --release --no-run"
+echo "== build: cargo build --release --workspace, then the test binaries"
 build_ok=1
 build_started=$SECONDS
-cargo test --workspace --release --no-run || build_ok=0
-summary+=("build: $([ "$build_ok" = 1 ] && echo ok || echo FAILED), $((SECONDS - build_started)) s")
-
-# The README's build (`cargo build --release --workspace`) must reuse what
-# the tests built: a dev-dependency that changes a shared crate's features
-# would make it compile the heavy tree (arrow, rerun) a second time.
+cargo build --release --workspace || build_ok=0
+# The test binaries must reuse every dependency the README's build compiled:
+# a dev-dependency that changes a shared crate's features would make them
+# compile the heavy tree (arrow, rerun) a second time. Only the workspace's
+# own crates (their test harnesses) may compile here.
 if [ "$build_ok" = 1 ]; then
-    echo "== build: cargo build --release --workspace (must compile nothing)"
-    cargo build --release --workspace >"$logs/rebuild.log" 2>&1
-    cat "$logs/rebuild.log" >&2
-    rebuilt=$(grep -E '^ *Compiling ' "$logs/rebuild.log" || true)
+    cargo test --workspace --release --no-run >"$logs/test-build.log" 2>&1 || build_ok=0
+    cat "$logs/test-build.log" >&2
+    rebuilt=$(grep -E '^ *Compiling ' "$logs/test-build.log" | grep -vF "($PWD/" || true)
     if [ -n "$rebuilt" ]; then
-        echo "error: \`cargo build --release --workspace\` compiled again what the tests built:" >&2
+        echo "error: the test build compiled again dependencies that \`cargo build --release --workspace\` built:" >&2
         echo "$rebuilt" >&2
         echo "a dev-dependency changes the features of a shared crate (compare \`cargo tree -e normal,build -f '{p} {f}'\` with \`-e normal,build,dev\`)" >&2
         fail_tier rebuild "the build and the test build differ"
     fi
 fi
+summary+=("build: $([ "$build_ok" = 1 ] && echo ok || echo FAILED), $((SECONDS - build_started)) s")
 
 run_tier vendor bash scripts/check-vendor.sh
 

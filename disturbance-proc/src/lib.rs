@@ -172,60 +172,11 @@ impl DisturbanceModel {
     }
 }
 
+// Counts per thread, so a test can prove `update` allocates nothing while
+// other tests run in parallel.
 #[cfg(test)]
-mod allocation_counter {
-    //! A global allocator that counts allocations per thread, so a test can
-    //! prove `update` allocates nothing while other tests run in parallel.
-
-    use std::alloc::{GlobalAlloc, Layout, System};
-    use std::cell::Cell;
-
-    thread_local! {
-        // Const-initialised and without Drop: touching it never allocates.
-        static ALLOCATIONS: Cell<u64> = const { Cell::new(0) };
-    }
-
-    struct CountingAllocator;
-
-    fn count() {
-        // try_with: the slot may be gone while the thread is being torn down.
-        let _ = ALLOCATIONS.try_with(|allocations| allocations.set(allocations.get() + 1));
-    }
-
-    // SAFETY: every call is forwarded unchanged to the system allocator.
-    unsafe impl GlobalAlloc for CountingAllocator {
-        unsafe fn alloc(&self, layout: Layout) -> *mut u8 {
-            count();
-            // SAFETY: same contract as the caller's.
-            unsafe { System.alloc(layout) }
-        }
-
-        unsafe fn alloc_zeroed(&self, layout: Layout) -> *mut u8 {
-            count();
-            // SAFETY: same contract as the caller's.
-            unsafe { System.alloc_zeroed(layout) }
-        }
-
-        unsafe fn realloc(&self, pointer: *mut u8, layout: Layout, new_size: usize) -> *mut u8 {
-            count();
-            // SAFETY: same contract as the caller's.
-            unsafe { System.realloc(pointer, layout, new_size) }
-        }
-
-        unsafe fn dealloc(&self, pointer: *mut u8, layout: Layout) {
-            // SAFETY: same contract as the caller's.
-            unsafe { System.dealloc(pointer, layout) }
-        }
-    }
-
-    #[global_allocator]
-    static GLOBAL: CountingAllocator = CountingAllocator;
-
-    /// Allocations made so far by the current thread.
-    pub(crate) fn allocations_on_this_thread() -> u64 {
-        ALLOCATIONS.with(Cell::get)
-    }
-}
+#[global_allocator]
+static GLOBAL: rig_ipc::alloc::ThreadCountingAllocator = rig_ipc::alloc::ThreadCountingAllocator;
 
 #[cfg(test)]
 mod tests {
@@ -573,17 +524,17 @@ mod tests {
             velocity_world_m_s: Vector3::new(1.0, 0.0, 0.0),
         };
         let mut checksum = 0.0;
-        let before = allocation_counter::allocations_on_this_thread();
+        let before = rig_ipc::alloc::thread_allocations();
         for tick in 0..20_000 {
             let sample = model.update(tick, tick as f64 * DT_S, &vehicle);
             checksum += sample.wind_world_m_s.x + sample.torque_body_n_m.z;
         }
-        let after = allocation_counter::allocations_on_this_thread();
+        let after = rig_ipc::alloc::thread_allocations();
         assert!(checksum.is_finite());
         assert_eq!(after - before, 0, "update allocated");
         // The counter works: a Vec allocates.
         let vector = std::hint::black_box(vec![1_u8; 16]);
-        assert!(allocation_counter::allocations_on_this_thread() > after);
+        assert!(rig_ipc::alloc::thread_allocations() > after);
         drop(vector);
     }
 

@@ -312,6 +312,52 @@ where
     ExitCode::from(code)
 }
 
+/// A relay process from start to exit: the disturbance and the
+/// controller. It subscribes to `input` (its service and the producer),
+/// publishes to `output` (its service and what it is, for errors), wakes
+/// `next` after every output, builds its core with `build` from its handover
+/// and answers each input with `compute`.
+pub fn run_relay<Config, Core, In, Out>(
+    role: ProcessRole,
+    input: (&'static str, ProcessRole),
+    output: (&'static str, &'static str),
+    next: ProcessRole,
+    build: impl FnOnce(Config) -> Result<Core, ProcessError>,
+    mut compute: impl FnMut(&mut Core, &In) -> Out,
+) -> ExitCode
+where
+    Config: Serialize + DeserializeOwned,
+    In: core::fmt::Debug + ZeroCopySend + Copy + Stamped + 'static,
+    Out: core::fmt::Debug + ZeroCopySend + Copy + Timed + 'static,
+{
+    let (input_service, peer) = input;
+    let (output_service, what) = output;
+    run_process(
+        role,
+        |shell, _run, config: Config| {
+            let core = build(config)?;
+            let inputs = shell
+                .node
+                .subscriber::<In>(input_service, crate::ipc::CHAIN_BUFFER)?;
+            let outputs = shell.node.publisher::<Out>(output_service)?;
+            let next = shell.node.waker(next)?;
+            Ok((core, inputs, outputs, next))
+        },
+        |shell, run, start, (core, inputs, outputs, next)| {
+            relay_loop(
+                shell,
+                run,
+                start,
+                role,
+                (&*inputs, peer),
+                (&*outputs, what),
+                next,
+                |sample| Ok(compute(core, sample)),
+            )
+        },
+    )
+}
+
 /// The command line of a process binary: `--run FILE`, the handover the
 /// launcher wrote (`rig run` puts it in the run's `logs/` folder), and
 /// `--help`/`--version`. Nothing else: every option of the run is in the

@@ -7,58 +7,11 @@
 //! allocations, in 1 of 5 runs while a build ran), and those are not the
 //! loop's.
 
-use std::alloc::{GlobalAlloc, Layout, System};
-use std::cell::Cell;
-
 use controller_proc::ControllerKind;
 use rig::Scenario;
 use rig::sim::Simulation;
+use rig_ipc::alloc::{ThreadCountingAllocator, thread_allocations as allocations};
 use rig_tests::scenario_path;
-
-thread_local! {
-    // Const-initialised and without Drop: touching it never allocates.
-    static ALLOCATIONS: Cell<u64> = const { Cell::new(0) };
-}
-
-fn count() {
-    // `try_with`: a thread being torn down has no locals left.
-    let _ = ALLOCATIONS.try_with(|count| count.set(count.get() + 1));
-}
-
-/// Allocations made by the calling thread so far.
-fn allocations() -> u64 {
-    ALLOCATIONS.with(Cell::get)
-}
-
-/// Forwards to the system allocator and counts allocations per thread.
-struct ThreadCountingAllocator;
-
-// SAFETY: every method forwards to `System` with the caller's arguments; the
-// counter does not touch the memory.
-unsafe impl GlobalAlloc for ThreadCountingAllocator {
-    unsafe fn alloc(&self, layout: Layout) -> *mut u8 {
-        count();
-        // SAFETY: forwarded unchanged.
-        unsafe { System.alloc(layout) }
-    }
-
-    unsafe fn alloc_zeroed(&self, layout: Layout) -> *mut u8 {
-        count();
-        // SAFETY: forwarded unchanged.
-        unsafe { System.alloc_zeroed(layout) }
-    }
-
-    unsafe fn realloc(&self, ptr: *mut u8, layout: Layout, new_size: usize) -> *mut u8 {
-        count();
-        // SAFETY: forwarded unchanged.
-        unsafe { System.realloc(ptr, layout, new_size) }
-    }
-
-    unsafe fn dealloc(&self, ptr: *mut u8, layout: Layout) {
-        // SAFETY: forwarded unchanged.
-        unsafe { System.dealloc(ptr, layout) }
-    }
-}
 
 #[global_allocator]
 static GLOBAL: ThreadCountingAllocator = ThreadCountingAllocator;
