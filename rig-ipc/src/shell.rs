@@ -26,13 +26,6 @@ use crate::process::ProcessError;
 /// How long a process waits for the launcher's start after reporting ready.
 pub const START_TIMEOUT: Duration = Duration::from_secs(30);
 
-/// Realtime: an input missing this long means its producer died or stalled
-/// (default of `--peer-timeout-ms`).
-pub const REALTIME_PEER_TIMEOUT: Duration = Duration::from_millis(100);
-
-/// Realtime: wall-clock period of real time, µs (default of `--period-us`).
-pub const REALTIME_PERIOD_US: u64 = rig_msgs::TICK_PERIOD_NS / 1000;
-
 /// Realtime: the plant's timer fires this long before each release and the
 /// rest is spun, so timer wake-up lateness does not delay the tick (none
 /// with `--spin-us 0`).
