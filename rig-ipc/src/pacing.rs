@@ -136,6 +136,15 @@ impl RecordWindow {
     }
 }
 
+/// `peer`'s input stamped `received` answered a wait for `tick`, and may not.
+fn stale(peer: ProcessRole, tick: u64, received: u64) -> ProcessError {
+    ProcessError::StaleInput {
+        peer,
+        expected: tick,
+        received,
+    }
+}
+
 /// Lockstep pacing.
 pub struct Lockstep {
     ticks: u64,
@@ -177,11 +186,7 @@ impl Pacing for Lockstep {
         received: u64,
     ) -> Result<(), ProcessError> {
         if received >= self.ticks || received > tick {
-            return Err(ProcessError::StaleInput {
-                peer,
-                expected: tick,
-                received,
-            });
+            return Err(stale(peer, tick, received));
         }
         Ok(())
     }
@@ -276,8 +281,6 @@ pub struct Realtime {
     /// The plant's timer: [`PLANT_TIMER_MARGIN`] before each release, the
     /// rest is spun (no margin without a spin budget).
     early: Pacer,
-    start_ns: u64,
-    period_ns: u64,
     spin: Duration,
     ticks: u64,
 }
@@ -301,25 +304,16 @@ impl Realtime {
                 start.start_monotonic_ns.saturating_sub(early_ns),
                 run.period_ns,
             ),
-            start_ns: start.start_monotonic_ns,
-            period_ns: run.period_ns,
             spin: run.spin(),
             ticks: start.ticks,
         }
-    }
-
-    /// Release of `tick` (saturating: a nonsense start time from a peer
-    /// cannot overflow).
-    fn release_ns(&self, tick: u64) -> u64 {
-        self.start_ns
-            .saturating_add(tick.saturating_mul(self.period_ns))
     }
 }
 
 impl Pacing for Realtime {
     fn consumer_release(&self, tick: u64, _waiting_since_ns: u64) -> Release {
         let woke_ns = realtime::monotonic_now_ns();
-        let release_ns = self.release_ns(tick);
+        let release_ns = self.pacer.release_ns(tick);
         Release {
             release_ns,
             woke_ns,
@@ -328,7 +322,7 @@ impl Pacing for Realtime {
     }
 
     fn deadline_ns(&self) -> u64 {
-        self.period_ns
+        self.pacer.period_ns()
     }
 
     /// The chain does not wait for a slow consumer, so after a stall the
@@ -342,14 +336,10 @@ impl Pacing for Realtime {
         tick: u64,
         received: u64,
     ) -> Result<(), ProcessError> {
-        let elapsed_ns = realtime::monotonic_now_ns().saturating_sub(self.start_ns);
-        let reachable = (elapsed_ns / self.period_ns + 2).min(self.ticks);
+        let elapsed_ns = realtime::monotonic_now_ns().saturating_sub(self.pacer.release_ns(0));
+        let reachable = (elapsed_ns / self.pacer.period_ns() + 2).min(self.ticks);
         if received >= reachable {
-            return Err(ProcessError::StaleInput {
-                peer,
-                expected: tick,
-                received,
-            });
+            return Err(stale(peer, tick, received));
         }
         Ok(())
     }
@@ -364,7 +354,7 @@ impl Pacing for Realtime {
         _started: Instant,
         until: Instant,
     ) -> Result<(), ProcessError> {
-        let release_ns = self.release_ns(tick);
+        let release_ns = self.pacer.release_ns(tick);
         let now_ns = realtime::monotonic_now_ns();
         let spin_ns = self.spin.as_nanos() as u64;
         // With no spin budget (`--spin-us 0`, e.g. under SCHED_FIFO where
@@ -408,7 +398,11 @@ impl Pacing for Realtime {
     /// period the peer timeout is only a few periods long.
     fn silent_since(&self) -> Instant {
         Instant::now()
-            + Duration::from_nanos(self.start_ns.saturating_sub(realtime::monotonic_now_ns()))
+            + Duration::from_nanos(
+                self.pacer
+                    .release_ns(0)
+                    .saturating_sub(realtime::monotonic_now_ns()),
+            )
     }
 
     /// Until the next release, but at least [`REALTIME_MIN_INPUT_WAIT`].
