@@ -36,6 +36,7 @@ mod float16;
 mod frame;
 mod ids;
 mod messages;
+mod reassembly;
 mod transport;
 
 pub use bits::{BitReader, BitWriter};
@@ -50,8 +51,9 @@ pub use messages::{
     ArmingStatus, EscStatus, Message, NodeHealth, NodeMode, NodeStatus, RawCommand, SafetyState,
     data_type_name,
 };
+pub use reassembly::{ReceivedTransfer, Receiver, ReceiverConfigError, RxError};
 pub use transport::{
     MAX_RECEIVED_DATA_TYPES, MAX_TRANSFER_FRAMES, MAX_TRANSFER_PAYLOAD_BYTES, RX_SLOT_COUNT,
-    ReceivedTransfer, Receiver, ReceiverConfigError, RxError, TRANSFER_ID_TIMEOUT_US,
-    TRANSMITTER_CAPACITY, TransferFrames, Transmitter, encode_transfer, segment_transfer,
+    TRANSFER_ID_TIMEOUT_US, TRANSMITTER_CAPACITY, TransferFrames, Transmitter, encode_transfer,
+    segment_transfer,
 };

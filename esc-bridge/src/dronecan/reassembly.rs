@@ -1,0 +1,526 @@
+//! Transfers, receiving side: putting frames back together
+//! (`docs/can.md`: Tail byte and transfer IDs; Multi-frame transfers and the
+//! CRC), without allocation. Splitting a payload into frames is
+//! [`super::transport`].
+//!
+//! Receive: [`Receiver`] ports the decisions of libcanard v0's
+//! `canardHandleRxFrame` for message transfers (single interface), keyed by
+//! (source node, data type ID):
+//!
+//! - A start frame restarts its slot if the slot is new, if 2 s passed since
+//!   the slot's last start frame, if a transfer is half-received, or if the
+//!   frame's transfer ID is neither the expected one nor the previous one.
+//!   A multi-frame start carrying the previous ID is a duplicate and is
+//!   rejected with [`RxError::TransferIdMismatch`]; single-frame transfers
+//!   are delivered without that check, as libcanard does.
+//! - A continuation frame needs a transfer in progress in its slot, the
+//!   expected toggle and the transfer's ID. A frame failing the toggle or
+//!   ID check is dropped *without* resetting the slot, as in libcanard: CAN
+//!   can deliver a frame twice (a retransmission after an error some nodes
+//!   did not see), and the toggle bit exists so that the duplicate is
+//!   discarded while the transfer still completes.
+//! - The CRC is checked at the end of the transfer; a mismatch, like an
+//!   over-long payload, ends the transfer and frees the slot's buffer.
+//!
+//! Differences from libcanard, both stricter or more robust and both
+//! invisible to a conforming sender: a continuation frame arriving in a slot
+//! with no transfer in progress is rejected as [`RxError::MissingStartOfTransfer`]
+//! (libcanard would append it to an empty buffer and fail the CRC later),
+//! and after any completed transfer the next expected ID is the completed
+//! transfer's ID + 1 (libcanard increments its stored ID, which lags by one
+//! after a duplicate single frame). Errors only ever touch the slot of the
+//! frame's own (source, data type); other transfers are unaffected.
+
+use super::DecodeError;
+use super::crc::TransferCrc;
+use super::frame::CanFrame;
+use super::ids::{CanId, NodeId, Priority, TailByte, TransferId};
+use super::messages::Message;
+use super::transport::{
+    CRC_BYTES, MAX_RECEIVED_DATA_TYPES, MAX_TRANSFER_PAYLOAD_BYTES, RX_SLOT_COUNT,
+    TRANSFER_ID_TIMEOUT_US,
+};
+
+/// Why a received frame was not accepted.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, thiserror::Error)]
+pub enum RxError {
+    /// A frame with zero data bytes.
+    #[error("frame has no data, so no tail byte")]
+    EmptyFrame,
+    /// The frame's ID does not decode ([`CanId::from_raw`]).
+    #[error("invalid CAN ID: {0}")]
+    InvalidCanId(DecodeError),
+    /// Service and anonymous transfers (only message broadcasts are
+    /// reassembled).
+    #[error("service or anonymous frame: only message transfers are supported")]
+    UnsupportedKind,
+    /// A message of a data type (the DTID carried) not in the receiver's list.
+    #[error("data type {0} is not one this receiver was configured with")]
+    UnexpectedDataType(u16),
+    /// A start frame from a new (source, data type) while every slot is
+    /// owned and none has been silent past the transfer-ID timeout.
+    #[error("all {capacity} reassembly slots are in use")]
+    SlotTableFull {
+        /// Reassembly slots of a receiver ([`RX_SLOT_COUNT`]).
+        capacity: usize,
+    },
+    /// A continuation frame with no transfer in progress for its (source,
+    /// data type): its start frame was lost, or reception began mid-transfer.
+    #[error("continuation frame without a transfer in progress")]
+    MissingStartOfTransfer,
+    /// A frame of a multi-frame transfer with the wrong toggle bit (a
+    /// duplicate or a lost frame); dropped, the transfer continues.
+    #[error("toggle bit is {}, expected {}", u8::from(!expected), u8::from(*expected))]
+    ToggleMismatch {
+        /// The toggle the next frame must carry.
+        expected: bool,
+    },
+    /// A frame of a multi-frame transfer carrying another transfer ID than
+    /// the expected one, e.g. a repeated start frame of the previous
+    /// transfer; dropped.
+    #[error("transfer ID {received}, expected {expected}")]
+    TransferIdMismatch {
+        /// The ID the slot expects.
+        expected: TransferId,
+        /// The ID in the frame's tail byte.
+        received: TransferId,
+    },
+    /// The first frame of a multi-frame transfer is too short to hold the
+    /// 2-byte CRC, a payload byte and the tail.
+    #[error("first frame of a multi-frame transfer has {len} bytes, needs at least 4")]
+    ShortStartFrame {
+        /// Data bytes of the frame, tail included.
+        len: usize,
+    },
+    /// The reassembled payload outgrew the buffer; the transfer is dropped.
+    #[error("transfer payload exceeds the {capacity}-byte reassembly buffer")]
+    PayloadTooLong {
+        /// Largest payload a receiver reassembles, bytes
+        /// ([`MAX_TRANSFER_PAYLOAD_BYTES`]).
+        capacity: usize,
+    },
+    /// The CRC of a complete multi-frame transfer does not match the one it
+    /// carries (corrupt or missing frames, or a different signature).
+    #[error("transfer CRC {expected:#06x} carried, {computed:#06x} computed")]
+    CrcMismatch {
+        /// The CRC the start frame carried.
+        expected: u16,
+        /// The CRC of the signature and the reassembled payload.
+        computed: u16,
+    },
+}
+
+/// Why a [`Receiver`] could not be configured.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, thiserror::Error)]
+pub enum ReceiverConfigError {
+    /// More data types than [`MAX_RECEIVED_DATA_TYPES`].
+    #[error("{given} data types given, a receiver holds at most {capacity}")]
+    TooManyDataTypes {
+        /// Data types given.
+        given: usize,
+        /// Data types a receiver holds.
+        capacity: usize,
+    },
+    /// The same data type ID appears twice in the list.
+    #[error("data type {data_type_id} is listed twice")]
+    DuplicateDataType {
+        /// The repeated data type ID.
+        data_type_id: u16,
+    },
+}
+
+/// A completely received, CRC-checked message transfer.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct ReceivedTransfer {
+    can_id: CanId,
+    transfer_id: TransferId,
+    /// Bytes past `payload_len` are zero.
+    payload: [u8; MAX_TRANSFER_PAYLOAD_BYTES],
+    payload_len: usize,
+}
+
+impl ReceivedTransfer {
+    fn new(can_id: CanId, transfer_id: TransferId, payload: &[u8]) -> Self {
+        let mut stored = [0u8; MAX_TRANSFER_PAYLOAD_BYTES];
+        for (destination, &byte) in stored.iter_mut().zip(payload) {
+            *destination = byte;
+        }
+        Self {
+            can_id,
+            transfer_id,
+            payload: stored,
+            payload_len: payload.len().min(MAX_TRANSFER_PAYLOAD_BYTES),
+        }
+    }
+
+    /// The CAN ID of the transfer's frames (always [`CanId::Message`]).
+    pub fn can_id(&self) -> CanId {
+        self.can_id
+    }
+
+    /// The transfer ID of the transfer's tail bytes.
+    pub fn transfer_id(&self) -> TransferId {
+        self.transfer_id
+    }
+
+    /// The priority of the transfer's CAN ID.
+    pub fn priority(&self) -> Priority {
+        self.can_id.priority()
+    }
+
+    /// The sending node (always `Some` for a message transfer).
+    pub fn source(&self) -> Option<NodeId> {
+        self.can_id.source()
+    }
+
+    /// The message data type ID; `None` for other layouts, which are never
+    /// reassembled.
+    pub fn data_type_id(&self) -> Option<u16> {
+        match self.can_id {
+            CanId::Message { data_type_id, .. } => Some(data_type_id),
+            CanId::Anonymous { .. } | CanId::Service { .. } => None,
+        }
+    }
+
+    /// The payload, transfer CRC removed.
+    pub fn payload(&self) -> &[u8] {
+        self.payload.get(..self.payload_len).unwrap_or(&[])
+    }
+
+    /// Decodes the payload as `M`, checking the data type ID first.
+    pub fn decode<M: Message>(&self) -> Result<M, DecodeError> {
+        match self.data_type_id() {
+            Some(id) if id == M::DATA_TYPE_ID => M::decode(self.payload()),
+            actual => Err(DecodeError::WrongDataType {
+                expected: M::DATA_TYPE_ID,
+                actual: actual.unwrap_or(u16::MAX),
+            }),
+        }
+    }
+}
+
+/// A data type the receiver accepts, with its CRC seed precomputed.
+#[derive(Clone, Copy, Debug)]
+struct AcceptedType {
+    data_type_id: u16,
+    base_crc: TransferCrc,
+}
+
+/// Reassembly state of one (source node, data type).
+#[derive(Clone, Copy, Debug)]
+struct RxSlot {
+    /// (source node, data type ID) owning the slot; `None` when free.
+    owner: Option<(NodeId, u16)>,
+    /// Time of the last start frame accepted; `None` until the first one
+    /// (libcanard's "not initialised", which forces a restart).
+    start_timestamp_us: Option<u64>,
+    /// The ID the current or next transfer must carry.
+    transfer_id: TransferId,
+    next_toggle: bool,
+    in_progress: bool,
+    carried_crc: u16,
+    running_crc: TransferCrc,
+    payload: [u8; MAX_TRANSFER_PAYLOAD_BYTES],
+    payload_len: usize,
+}
+
+impl RxSlot {
+    const FREE: Self = Self {
+        owner: None,
+        start_timestamp_us: None,
+        transfer_id: TransferId::ZERO,
+        next_toggle: false,
+        in_progress: false,
+        carried_crc: 0,
+        running_crc: TransferCrc::new(),
+        payload: [0; MAX_TRANSFER_PAYLOAD_BYTES],
+        payload_len: 0,
+    };
+
+    fn claim(&mut self, source: NodeId, data_type_id: u16) {
+        *self = Self {
+            owner: Some((source, data_type_id)),
+            ..Self::FREE
+        };
+    }
+
+    fn is_stale(&self, now_us: u64) -> bool {
+        match self.start_timestamp_us {
+            None => true,
+            Some(start) => now_us.wrapping_sub(start) > TRANSFER_ID_TIMEOUT_US,
+        }
+    }
+
+    /// Forgets any partial transfer and expects `transfer_id` next.
+    fn restart(&mut self, transfer_id: TransferId) {
+        self.transfer_id = transfer_id;
+        self.next_toggle = false;
+        self.in_progress = false;
+        self.payload_len = 0;
+    }
+
+    fn append(&mut self, bytes: &[u8]) -> Result<(), RxError> {
+        let end = self.payload_len + bytes.len();
+        let destination =
+            self.payload
+                .get_mut(self.payload_len..end)
+                .ok_or(RxError::PayloadTooLong {
+                    capacity: MAX_TRANSFER_PAYLOAD_BYTES,
+                })?;
+        destination.copy_from_slice(bytes);
+        self.payload_len = end;
+        self.running_crc.add(bytes);
+        Ok(())
+    }
+
+    fn accept(
+        &mut self,
+        can_id: CanId,
+        tail: TailByte,
+        frame_payload: &[u8],
+        base_crc: TransferCrc,
+        now_us: u64,
+    ) -> Result<Option<ReceivedTransfer>, RxError> {
+        // libcanard's `not_previous_tid`: neither the expected ID nor the
+        // one before it (the transfer just completed).
+        let back_distance = tail.transfer_id.distance_to(self.transfer_id);
+        let unrelated_tid = back_distance > 1;
+        let need_restart = self.is_stale(now_us)
+            || (tail.start_of_transfer && (unrelated_tid || self.in_progress));
+        if need_restart {
+            self.restart(tail.transfer_id);
+            if !tail.start_of_transfer {
+                // As libcanard: the lost transfer's ID becomes "previous".
+                self.transfer_id = tail.transfer_id.next();
+                return Err(RxError::MissingStartOfTransfer);
+            }
+        }
+
+        if tail.start_of_transfer && tail.end_of_transfer {
+            self.start_timestamp_us = Some(now_us);
+            self.restart(tail.transfer_id.next());
+            return Ok(Some(ReceivedTransfer::new(
+                can_id,
+                tail.transfer_id,
+                frame_payload,
+            )));
+        }
+        if !tail.start_of_transfer && !self.in_progress {
+            return Err(RxError::MissingStartOfTransfer);
+        }
+        if tail.toggle != self.next_toggle {
+            return Err(RxError::ToggleMismatch {
+                expected: self.next_toggle,
+            });
+        }
+        if tail.transfer_id != self.transfer_id {
+            return Err(RxError::TransferIdMismatch {
+                expected: self.transfer_id,
+                received: tail.transfer_id,
+            });
+        }
+
+        if tail.start_of_transfer {
+            // libcanard rejects start frames of ≤ 3 bytes: the CRC, at
+            // least one payload byte and the tail must be there. It does
+            // not insist on 8 bytes, and neither do we.
+            let short = RxError::ShortStartFrame {
+                len: frame_payload.len() + 1,
+            };
+            let Some((carried_crc, first_chunk)) = frame_payload.split_first_chunk::<CRC_BYTES>()
+            else {
+                return Err(short);
+            };
+            if first_chunk.is_empty() {
+                return Err(short);
+            }
+            self.start_timestamp_us = Some(now_us);
+            self.carried_crc = u16::from_le_bytes(*carried_crc);
+            self.running_crc = base_crc;
+            self.payload_len = 0;
+            self.in_progress = true;
+            if let Err(error) = self.append(first_chunk) {
+                self.restart(tail.transfer_id.next());
+                return Err(error);
+            }
+        } else {
+            if let Err(error) = self.append(frame_payload) {
+                self.restart(tail.transfer_id.next());
+                return Err(error);
+            }
+            if tail.end_of_transfer {
+                let transfer = ReceivedTransfer::new(
+                    can_id,
+                    tail.transfer_id,
+                    self.payload.get(..self.payload_len).unwrap_or(&[]),
+                );
+                let carried = self.carried_crc;
+                let computed = self.running_crc.value();
+                self.restart(tail.transfer_id.next());
+                return if carried == computed {
+                    Ok(Some(transfer))
+                } else {
+                    Err(RxError::CrcMismatch {
+                        expected: carried,
+                        computed,
+                    })
+                };
+            }
+        }
+        self.next_toggle = !self.next_toggle;
+        Ok(None)
+    }
+}
+
+/// Reassembles message transfers of the configured data types from any
+/// number of sources, in a fixed table of [`RX_SLOT_COUNT`] slots.
+#[derive(Clone, Debug)]
+pub struct Receiver {
+    accepted: [AcceptedType; MAX_RECEIVED_DATA_TYPES],
+    accepted_count: usize,
+    slots: [RxSlot; RX_SLOT_COUNT],
+}
+
+impl Receiver {
+    /// A receiver for a fixed list of (data type ID, signature) pairs, e.g.
+    /// `Receiver::new(&[(EscStatus::DATA_TYPE_ID, EscStatus::SIGNATURE)])`.
+    ///
+    /// The list length is checked at compile time, so this cannot fail; a
+    /// data type listed twice keeps its first signature. Use
+    /// [`Receiver::try_new`] for a list built at run time.
+    pub fn new<const N: usize>(data_types: &[(u16, u64); N]) -> Self {
+        const {
+            assert!(
+                N <= MAX_RECEIVED_DATA_TYPES,
+                "more data types than MAX_RECEIVED_DATA_TYPES"
+            );
+        }
+        let mut receiver = Self::empty();
+        for &(data_type_id, signature) in data_types {
+            // Only a duplicate can be refused here (see above).
+            let _first_signature_kept = receiver.insert(data_type_id, signature);
+        }
+        receiver
+    }
+
+    /// Like [`Receiver::new`] for a list of any length, reporting a list
+    /// that is too long or names a data type twice.
+    pub fn try_new(data_types: &[(u16, u64)]) -> Result<Self, ReceiverConfigError> {
+        if data_types.len() > MAX_RECEIVED_DATA_TYPES {
+            return Err(ReceiverConfigError::TooManyDataTypes {
+                given: data_types.len(),
+                capacity: MAX_RECEIVED_DATA_TYPES,
+            });
+        }
+        let mut receiver = Self::empty();
+        for &(data_type_id, signature) in data_types {
+            receiver.insert(data_type_id, signature)?;
+        }
+        Ok(receiver)
+    }
+
+    fn empty() -> Self {
+        Self {
+            accepted: [AcceptedType {
+                data_type_id: 0,
+                base_crc: TransferCrc::new(),
+            }; MAX_RECEIVED_DATA_TYPES],
+            accepted_count: 0,
+            slots: [RxSlot::FREE; RX_SLOT_COUNT],
+        }
+    }
+
+    fn accepted_types(&self) -> &[AcceptedType] {
+        self.accepted.get(..self.accepted_count).unwrap_or(&[])
+    }
+
+    fn insert(&mut self, data_type_id: u16, signature: u64) -> Result<(), ReceiverConfigError> {
+        if self
+            .accepted_types()
+            .iter()
+            .any(|accepted| accepted.data_type_id == data_type_id)
+        {
+            return Err(ReceiverConfigError::DuplicateDataType { data_type_id });
+        }
+        let entry = self.accepted.get_mut(self.accepted_count).ok_or(
+            ReceiverConfigError::TooManyDataTypes {
+                given: self.accepted_count + 1,
+                capacity: MAX_RECEIVED_DATA_TYPES,
+            },
+        )?;
+        *entry = AcceptedType {
+            data_type_id,
+            base_crc: TransferCrc::for_signature(signature),
+        };
+        self.accepted_count += 1;
+        Ok(())
+    }
+
+    /// Feeds one received frame; `now_us` is a monotonic reception time.
+    ///
+    /// Returns the transfer when this frame completed one, `None` when it
+    /// was an accepted start or middle frame.
+    pub fn accept(
+        &mut self,
+        frame: &CanFrame,
+        now_us: u64,
+    ) -> Result<Option<ReceivedTransfer>, RxError> {
+        let Some((&tail_byte, frame_payload)) = frame.data().split_last() else {
+            return Err(RxError::EmptyFrame);
+        };
+        let can_id = CanId::from_raw(frame.id()).map_err(RxError::InvalidCanId)?;
+        let CanId::Message {
+            data_type_id,
+            source,
+            ..
+        } = can_id
+        else {
+            return Err(RxError::UnsupportedKind);
+        };
+        let base_crc = self
+            .accepted_types()
+            .iter()
+            .find(|accepted| accepted.data_type_id == data_type_id)
+            .map(|accepted| accepted.base_crc)
+            .ok_or(RxError::UnexpectedDataType(data_type_id))?;
+        let tail = TailByte::unpack(tail_byte);
+        let slot = if tail.start_of_transfer {
+            self.slot_for_start(source, data_type_id, now_us)?
+        } else {
+            self.slots
+                .iter_mut()
+                .find(|slot| slot.owner == Some((source, data_type_id)))
+                .ok_or(RxError::MissingStartOfTransfer)?
+        };
+        slot.accept(can_id, tail, frame_payload, base_crc, now_us)
+    }
+
+    /// The slot of (source, data type), else a free one, else one whose
+    /// owner has been silent past the transfer-ID timeout.
+    fn slot_for_start(
+        &mut self,
+        source: NodeId,
+        data_type_id: u16,
+        now_us: u64,
+    ) -> Result<&mut RxSlot, RxError> {
+        let owner = Some((source, data_type_id));
+        if let Some(index) = self.slots.iter().position(|slot| slot.owner == owner) {
+            return self.slots.get_mut(index).ok_or(RxError::SlotTableFull {
+                capacity: RX_SLOT_COUNT,
+            });
+        }
+        let reusable = self
+            .slots
+            .iter()
+            .position(|slot| slot.owner.is_none())
+            .or_else(|| self.slots.iter().position(|slot| slot.is_stale(now_us)));
+        let slot =
+            reusable
+                .and_then(|index| self.slots.get_mut(index))
+                .ok_or(RxError::SlotTableFull {
+                    capacity: RX_SLOT_COUNT,
+                })?;
+        slot.claim(source, data_type_id);
+        Ok(slot)
+    }
+}
