@@ -1,12 +1,15 @@
-//! What the `esc-bridge` process is built from, as the launcher resolved it
-//! (the motor model from the scenario, the CAN side from the bench's
-//! command line).
+//! What the `esc-bridge` process and `esc-sim` are built from, as the
+//! launcher (or `rig esc-sim`) resolved it: the motor model from the
+//! scenario, the CAN side from the bench's command line.
 
 use std::path::PathBuf;
 
 use serde::{Deserialize, Deserializer, Serialize, Serializer};
 
+use rig_msgs::{RunMode, TICK_PERIOD_NS, TICK_PERIOD_S};
+
 use crate::bridge::EscMap;
+use crate::emulator::{EmulatorConfig, EmulatorConfigError, EscEmulator};
 use crate::sim::MotorParams;
 
 /// The ESC process's resolved configuration.
@@ -52,4 +55,151 @@ fn esc_map_text<S: Serializer>(map: &EscMap, serializer: S) -> Result<S::Ok, S::
 fn esc_map_parse<'de, D: Deserializer<'de>>(deserializer: D) -> Result<EscMap, D::Error> {
     let text = String::deserialize(deserializer)?;
     EscMap::parse(&text).map_err(serde::de::Error::custom)
+}
+
+/// Defaults of the emulated ESCs: four nodes from node ID 20, AP_Periph's
+/// 200 ms command timeout, a 4S pack, telemetry at 100 Hz.
+pub mod emulator_defaults {
+    /// ESC nodes.
+    pub const ESC_COUNT: u8 = 4;
+    /// Node ID of ESC index 0.
+    pub const FIRST_NODE_ID: u8 = 20;
+    /// esc.Status rate per ESC in realtime, Hz.
+    pub const STATUS_RATE_HZ: u32 = 100;
+    /// A motor stops when its last command is this old, ms (AP_Periph's
+    /// `ESC_CMD_TIMO` default).
+    pub const COMMAND_TIMEOUT_MS: u64 = 200;
+    /// Supply voltage reported in esc.Status, V.
+    pub const SUPPLY_VOLTAGE_V: f32 = 16.0;
+}
+
+/// What `esc-sim` is built from, resolved by `rig esc-sim` or by the
+/// launcher (`rig run --can`) and handed over as one TOML file.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct EmulatorSetup {
+    /// SocketCAN interface the emulated ESCs sit on.
+    pub interface: String,
+    /// lockstep: each RawCommand is answered at once; realtime: the motors
+    /// run on the emulator's own clock.
+    #[serde(with = "rig_ipc::handover::mode_name")]
+    pub mode: RunMode,
+    /// Realtime: wall-clock µs per emulated 1 ms tick, 1000..=10000 (1000
+    /// is real time); lockstep: 1000.
+    pub period_us: u64,
+    /// ESC nodes, 1..=20; ESC i has ESC index i.
+    pub esc_count: u8,
+    /// Node ID of ESC index 0; ESC i has `first_node_id + i`, all within
+    /// 1..=127.
+    pub first_node_id: u8,
+    /// The scenario's motor model.
+    pub motor: MotorParams,
+    /// Rotor speed at start-up, rad/s (the scenario's hover speed).
+    pub initial_speed_rad_s: f64,
+    /// Realtime: esc.Status rate per ESC, Hz of emulated time; divides 1000.
+    pub status_rate_hz: u32,
+    /// A motor stops when its last command is this old, ms, 1..=60000
+    /// (wall time in lockstep, emulated time in realtime).
+    pub command_timeout_ms: u64,
+    /// Supply voltage reported in esc.Status, V, 0..=100.
+    pub supply_voltage_v: f32,
+    /// Keep the motors at zero until SafetyState and ArmingStatus allow
+    /// them to run.
+    pub require_arming: bool,
+    /// Exit after this many seconds of wall time, (0, 86400] (none: until
+    /// SIGINT or SIGTERM).
+    pub duration_s: Option<f64>,
+    /// Write every frame sent and received here (`candump -L` format).
+    pub can_log: Option<PathBuf>,
+}
+
+/// Why an [`EmulatorSetup`] was refused: what is wrong and what is allowed.
+#[derive(Debug, PartialEq, thiserror::Error)]
+pub enum EmulatorSetupError {
+    /// A period other than real time in lockstep.
+    #[error(
+        "a period of {0} µs applies to realtime mode only (lockstep answers each command at once)"
+    )]
+    LockstepPeriod(u64),
+    /// A period outside 1000..=10000 µs.
+    #[error("a period of {0} µs is outside 1000..=10000 µs")]
+    Period(u64),
+    /// A status rate that does not divide 1000 Hz.
+    #[error(
+        "a status rate of {0} Hz must divide 1000 (1, 2, 4, 5, 8, 10, 20, 25, 40, 50, 100, 125, 200, 250, 500, 1000)"
+    )]
+    StatusRate(u32),
+    /// A command timeout outside 1..=60000 ms.
+    #[error("a command timeout of {0} ms is outside 1..=60000 ms")]
+    CommandTimeout(u64),
+    /// A supply voltage outside 0..=100 V (or not a number).
+    #[error("a supply voltage of {0} V is outside 0..=100 V")]
+    SupplyVoltage(f32),
+    /// A duration outside (0, 86400] s (or not a number).
+    #[error("a duration of {0} s is outside (0, 86400] s")]
+    Duration(f64),
+    /// The ESC count or node IDs the emulator refuses.
+    #[error(transparent)]
+    Emulator(#[from] EmulatorConfigError),
+}
+
+impl EmulatorSetup {
+    /// The emulated ESCs of a motor model on `interface`, with the
+    /// [`emulator_defaults`], in lockstep at real time.
+    pub fn new(interface: String, motor: MotorParams, initial_speed_rad_s: f64) -> Self {
+        Self {
+            interface,
+            mode: RunMode::Lockstep,
+            period_us: 1000,
+            esc_count: emulator_defaults::ESC_COUNT,
+            first_node_id: emulator_defaults::FIRST_NODE_ID,
+            motor,
+            initial_speed_rad_s,
+            status_rate_hz: emulator_defaults::STATUS_RATE_HZ,
+            command_timeout_ms: emulator_defaults::COMMAND_TIMEOUT_MS,
+            supply_voltage_v: emulator_defaults::SUPPLY_VOLTAGE_V,
+            require_arming: true,
+            duration_s: None,
+            can_log: None,
+        }
+    }
+
+    /// Checks every setting and gives the emulator core's configuration.
+    pub fn emulator_config(&self) -> Result<EmulatorConfig, EmulatorSetupError> {
+        if !(1000..=10_000).contains(&self.period_us) {
+            return Err(EmulatorSetupError::Period(self.period_us));
+        }
+        if self.mode == RunMode::Lockstep && self.period_us != 1000 {
+            return Err(EmulatorSetupError::LockstepPeriod(self.period_us));
+        }
+        if self.status_rate_hz == 0 || 1000 % self.status_rate_hz != 0 {
+            return Err(EmulatorSetupError::StatusRate(self.status_rate_hz));
+        }
+        if !(1..=60_000).contains(&self.command_timeout_ms) {
+            return Err(EmulatorSetupError::CommandTimeout(self.command_timeout_ms));
+        }
+        if !(self.supply_voltage_v.is_finite() && (0.0..=100.0).contains(&self.supply_voltage_v)) {
+            return Err(EmulatorSetupError::SupplyVoltage(self.supply_voltage_v));
+        }
+        if let Some(seconds) = self.duration_s
+            && !(seconds.is_finite() && seconds > 0.0 && seconds <= 86_400.0)
+        {
+            return Err(EmulatorSetupError::Duration(seconds));
+        }
+        let config = EmulatorConfig {
+            esc_count: usize::from(self.esc_count),
+            first_node_id: self.first_node_id,
+            motor: self.motor,
+            initial_speed_rad_s: self.initial_speed_rad_s,
+            dt_s: TICK_PERIOD_S,
+            command_timeout_ticks: self.command_timeout_ms * 1_000_000 / TICK_PERIOD_NS,
+            status_period_ticks: u64::from(1000 / self.status_rate_hz),
+            supply_voltage_v: self.supply_voltage_v,
+            require_arming: self.require_arming,
+        };
+        // The emulator's own checks (ESC count, node IDs), before any
+        // socket is opened.
+        EscEmulator::new(config.clone())?;
+        Ok(config)
+    }
 }

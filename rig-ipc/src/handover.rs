@@ -141,39 +141,60 @@ impl<C: Serialize + DeserializeOwned> Handover<C> {
 
     /// Writes the handover to `path`.
     pub fn write(&self, path: &Path) -> Result<(), HandoverError> {
-        std::fs::write(path, self.to_toml()?).map_err(|source| HandoverError::Write {
-            path: path.to_path_buf(),
-            source,
-        })
+        write_toml(self, path)
     }
 
     /// Parses handover text; `path` only labels errors.
     pub fn parse(text: &str, path: &Path) -> Result<Self, HandoverError> {
-        toml::from_str(text).map_err(|error| HandoverError::Parse {
-            path: path.to_path_buf(),
-            message: error.message().replace('\n', " "),
-        })
+        parse_toml(text, path)
     }
 
     /// Reads a handover file.
     pub fn load(path: &Path) -> Result<Self, HandoverError> {
-        let text = std::fs::read_to_string(path).map_err(|source| HandoverError::Read {
-            path: path.to_path_buf(),
-            source,
-        })?;
-        Self::parse(&text, path)
+        read_toml(path)
     }
 }
 
-/// `mode = "lockstep" | "realtime"`.
-mod mode_name {
+/// Writes any resolved configuration to `path` as TOML (the handover's
+/// format, floats bit for bit).
+pub fn write_toml<T: Serialize>(value: &T, path: &Path) -> Result<(), HandoverError> {
+    std::fs::write(path, toml::to_string(value)?).map_err(|source| HandoverError::Write {
+        path: path.to_path_buf(),
+        source,
+    })
+}
+
+/// Parses a resolved configuration from TOML text; `path` only labels
+/// errors.
+pub fn parse_toml<T: DeserializeOwned>(text: &str, path: &Path) -> Result<T, HandoverError> {
+    toml::from_str(text).map_err(|error| HandoverError::Parse {
+        path: path.to_path_buf(),
+        message: error.message().replace('\n', " "),
+    })
+}
+
+/// Reads a resolved configuration written by [`write_toml`].
+pub fn read_toml<T: DeserializeOwned>(path: &Path) -> Result<T, HandoverError> {
+    let text = std::fs::read_to_string(path).map_err(|source| HandoverError::Read {
+        path: path.to_path_buf(),
+        source,
+    })?;
+    parse_toml(&text, path)
+}
+
+/// Serde for a [`RunMode`] as `"lockstep"` or `"realtime"`, for
+/// `#[serde(with = "rig_ipc::handover::mode_name")]` on any handed-over
+/// configuration.
+pub mod mode_name {
     use rig_msgs::RunMode;
     use serde::{Deserialize, Deserializer, Serializer, de::Error};
 
+    /// Writes the mode's name.
     pub fn serialize<S: Serializer>(mode: &RunMode, serializer: S) -> Result<S::Ok, S::Error> {
         serializer.serialize_str(mode.name())
     }
 
+    /// Reads a mode's name; anything else is an error naming the two.
     pub fn deserialize<'de, D: Deserializer<'de>>(deserializer: D) -> Result<RunMode, D::Error> {
         let name = String::deserialize(deserializer)?;
         match name.as_str() {

@@ -378,7 +378,7 @@ pub enum ArgsError {
     #[error("{}", first_line(.0))]
     Usage(#[source] clap::Error),
     /// No `--run FILE`.
-    #[error("--run FILE is required (the run description `rig run` writes)")]
+    #[error("--run FILE is required (the run description the launcher writes)")]
     MissingRun,
     /// The handover file could not be read.
     #[error(transparent)]
@@ -388,27 +388,28 @@ pub enum ArgsError {
 impl ProcessArgs {
     /// Parses this process's command line.
     pub fn parse(role: ProcessRole) -> Result<Self, ArgsError> {
-        Self::parse_from(role, std::env::args_os())
+        Self::parse_from(role.name(), "`rig run`", std::env::args_os())
     }
 
-    /// Parses `argv` (its first item is the program).
+    /// Parses the command line of the program `name`, whose run
+    /// description `started_by` writes (for `--help`).
     pub fn parse_from(
-        role: ProcessRole,
+        name: &'static str,
+        started_by: &str,
         argv: impl IntoIterator<Item = impl Into<std::ffi::OsString> + Clone>,
     ) -> Result<Self, ArgsError> {
-        let command = clap::Command::new(role.name())
+        let command = clap::Command::new(name)
             .version(env!("CARGO_PKG_VERSION"))
-            .about(format!(
-                "quadrig {} process, started by `rig run`",
-                role.name()
-            ))
+            .about(format!("quadrig {name}, started by {started_by}"))
             .arg(
                 clap::Arg::new("run")
                     .long("run")
                     .value_name("FILE")
                     .required(true)
                     .value_parser(clap::value_parser!(PathBuf))
-                    .help("The run description `rig run` wrote for this process (TOML)"),
+                    .help(format!(
+                        "The run description {started_by} wrote for this program (TOML)"
+                    )),
             );
         match command.try_get_matches_from(argv) {
             Ok(mut matches) => Ok(Self {
@@ -424,6 +425,24 @@ impl ProcessArgs {
             },
         }
     }
+}
+
+/// An error and its causes as one line, `outer: cause: …`, leaving out a
+/// cause whose text the line already ends with: many errors print their
+/// source at the end of their own message (`"{what}: {source}"`) and also
+/// return it from `source()`, and printing the chain would repeat it.
+pub fn error_line(error: &(dyn std::error::Error + 'static)) -> String {
+    let mut line = error.to_string();
+    let mut cause = error.source();
+    while let Some(inner) = cause {
+        let text = inner.to_string();
+        if !line.ends_with(&text) {
+            line.push_str(": ");
+            line.push_str(&text);
+        }
+        cause = inner.source();
+    }
+    line
 }
 
 /// The first line of clap's message, without its `error: ` prefix (the

@@ -5,7 +5,7 @@
 use controller_proc::ControllerSetup;
 use disturbance_proc::DisturbanceSetup;
 use esc_bridge::MotorParams;
-use esc_bridge::setup::{CanSetup, EscSetup};
+use esc_bridge::setup::{CanSetup, EmulatorSetup, EscSetup};
 use plant_proc::{PlantNode, PlantSetup};
 use rig_msgs::InvalidField;
 
@@ -60,6 +60,13 @@ impl Scenario {
             },
             self.vehicle.hover_speed_rad_s(),
         )
+    }
+
+    /// The emulated ESCs (`esc-sim`) of this scenario's motors on
+    /// `interface`, with the emulator's defaults.
+    pub fn emulator_setup(&self, interface: String) -> EmulatorSetup {
+        let (motor, initial_speed_rad_s) = self.esc_motor();
+        EmulatorSetup::new(interface, motor, initial_speed_rad_s)
     }
 
     /// What the ESC process is built from; `can` is the bench's CAN side

@@ -18,20 +18,10 @@ pub mod telemetry;
 pub use rig_scenario::Scenario;
 pub use sim::{Simulation, TickRecord};
 
-/// An error and its causes as one line, `outer: cause: …`, leaving out a
-/// cause whose text the line already ends with: many errors print their
-/// source at the end of their own message (`"{what}: {source}"`) and also
-/// return it from `source()`, and `{:#}` would print it twice.
+/// An error and its causes as one line, `outer: cause: …`
+/// ([`rig_ipc::process::error_line`], for an anyhow chain).
 pub fn error_line(error: &anyhow::Error) -> String {
-    let mut line = error.to_string();
-    for cause in error.chain().skip(1) {
-        let text = cause.to_string();
-        if !line.ends_with(&text) {
-            line.push_str(": ");
-            line.push_str(&text);
-        }
-    }
-    line
+    rig_ipc::process::error_line(error.as_ref())
 }
 
 #[cfg(test)]

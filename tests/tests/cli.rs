@@ -212,17 +212,29 @@ fn period_us_outside_realtime_or_beyond_the_peer_timeout_is_refused() {
     assert_eq!(output.status.code(), Some(2), "{stderr}");
     assert!(stderr.contains("30000 is not in 1000..=10000"), "{stderr}");
     assert!(!out.exists(), "a refused run wrote {}", out.display());
-    // The emulated ESCs take the same period, in realtime only.
-    let output = std::process::Command::new(rig_tests::rig_binary().with_file_name("esc-sim"))
-        .args([scenario.to_str().unwrap(), "--can", "vcan0"])
-        .args(["--period-us", "4000"])
-        .output()
-        .expect("run esc-sim");
+    // The emulated ESCs take the same period, in realtime only, and
+    // refuse it before writing anything.
+    let esc_sim_out = dir.join("esc-sim");
+    let output = rig(&[
+        "esc-sim",
+        scenario.to_str().unwrap(),
+        "--can",
+        "vcan0",
+        "--period-us",
+        "4000",
+        "--out",
+        esc_sim_out.to_str().unwrap(),
+    ]);
     let stderr = String::from_utf8_lossy(&output.stderr);
     assert_eq!(output.status.code(), Some(2), "{stderr}");
     assert_eq!(
         stderr.trim(),
-        "esc-sim: error: --period-us 4000: applies to --mode realtime only (lockstep answers each command at once)"
+        "error: a period of 4000 µs applies to realtime mode only (lockstep answers each command at once)"
+    );
+    assert!(
+        !esc_sim_out.exists(),
+        "a refused esc-sim wrote {}",
+        esc_sim_out.display()
     );
     let _ = std::fs::remove_dir_all(dir);
 }
@@ -344,6 +356,74 @@ fn a_process_refuses_a_handover_that_is_not_its_own() {
     let help = process("plant-proc", &["--help"]);
     assert!(help.status.success());
     assert!(String::from_utf8_lossy(&help.stdout).contains("--run <FILE>"));
+    refused(
+        process("esc-sim", &["--run", plant_handover]),
+        &format!(
+            "esc-sim: error: {plant_handover}: not a run description for this process: unknown field"
+        ),
+    );
+    let _ = std::fs::remove_dir_all(dir);
+}
+
+/// `rig esc-sim` resolves the scenario and the flags into one description
+/// and becomes `esc-sim` on it; `esc-sim` checks the description's values
+/// again (it may be written by hand).
+#[test]
+fn esc_sim_runs_on_the_description_rig_esc_sim_writes() {
+    let dir = scratch_dir("esc-sim-description");
+    let scenario = scenario_path("hover-pulse");
+    // No such interface on the host (and none by this name in the VM): the
+    // emulator itself reports it, so the description was handed over.
+    let output = rig(&[
+        "esc-sim",
+        scenario.to_str().unwrap(),
+        "--can",
+        "nosuchcan9",
+        "--mode",
+        "realtime",
+        "--status-rate-hz",
+        "200",
+        "--out",
+        dir.to_str().unwrap(),
+    ]);
+    let stderr = String::from_utf8_lossy(&output.stderr);
+    assert_eq!(output.status.code(), Some(1), "{stderr}");
+    assert_eq!(stderr.lines().count(), 1, "{stderr}");
+    assert!(
+        stderr.starts_with("esc-sim: error: CAN interface nosuchcan9: "),
+        "{stderr}"
+    );
+    let description = dir.join("esc-sim.run.toml");
+    let text = std::fs::read_to_string(&description).unwrap();
+    for line in [
+        "interface = \"nosuchcan9\"",
+        "mode = \"realtime\"",
+        "status_rate_hz = 200",
+        "command_timeout_ms = 200",
+        "require_arming = true",
+    ] {
+        assert!(text.lines().any(|l| l == line), "no `{line}` in:\n{text}");
+    }
+    // A rate that does not divide 1000, written by hand.
+    std::fs::write(
+        &description,
+        text.replace("status_rate_hz = 200", "status_rate_hz = 3"),
+    )
+    .unwrap();
+    let output = std::process::Command::new(rig_tests::rig_binary().with_file_name("esc-sim"))
+        .arg("--run")
+        .arg(&description)
+        .output()
+        .expect("run esc-sim");
+    let stderr = String::from_utf8_lossy(&output.stderr);
+    assert_eq!(output.status.code(), Some(2), "{stderr}");
+    assert_eq!(
+        stderr.trim(),
+        format!(
+            "esc-sim: error: {}: a status rate of 3 Hz must divide 1000 (1, 2, 4, 5, 8, 10, 20, 25, 40, 50, 100, 125, 200, 250, 500, 1000)",
+            description.display()
+        )
+    );
     let _ = std::fs::remove_dir_all(dir);
 }
 

@@ -37,10 +37,6 @@ fn interface() -> String {
     std::env::var("QUADRIG_CAN_IFACE").unwrap_or_else(|_| "vcan0".to_string())
 }
 
-fn sibling(name: &str) -> PathBuf {
-    rig_binary().with_file_name(name)
-}
-
 /// Fails loudly when the bus is not there (never a skip).
 fn require_bus() {
     let iface = interface();
@@ -735,8 +731,9 @@ fn issue_4_vcan_esc_command_timeout_stops_the_motors() {
     let _serial = serial();
     require_bus();
     let dir = scratch_dir("vcan-timeout");
-    let mut emulator = Command::new(sibling("esc-sim"))
+    let mut emulator = Command::new(rig_binary())
         .args([
+            "esc-sim",
             scenario_path("hover-pulse").to_str().unwrap(),
             "--can",
             &interface(),
@@ -746,6 +743,8 @@ fn issue_4_vcan_esc_command_timeout_stops_the_motors() {
             "200",
             "--duration-s",
             "20",
+            "--out",
+            dir.to_str().unwrap(),
         ])
         .stderr(Stdio::from(
             std::fs::File::create(dir.join("esc-sim.log")).unwrap(),

@@ -11,6 +11,7 @@ use clap::{Parser, Subcommand};
 use crate::command::bench::BenchArgs;
 use crate::command::can_load::CanLoadArgs;
 use crate::command::compare::CompareArgs;
+use crate::command::esc_sim::EscSimArgs;
 use crate::command::report::ReportArgs;
 use crate::command::run::RunCommandArgs;
 use crate::command::sim::SimArgs;
@@ -50,6 +51,9 @@ pub enum Command {
     /// Bus load of a `candump -L` log (e.g. from `esc-bridge --can-log`) on a
     /// classic CAN bus, per data type, with exact and worst-case bit stuffing.
     CanLoad(CanLoadArgs),
+    /// Emulated DroneCAN ESCs on a CAN interface, on their own (what
+    /// `rig run --can` starts beside the rig): becomes `esc-sim`.
+    EscSim(EscSimArgs),
     /// Compare on every scenario of a folder and regenerate the README's results section.
     Report(ReportArgs),
 }

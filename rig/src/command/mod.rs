@@ -5,6 +5,7 @@
 pub mod bench;
 pub mod can_load;
 pub mod compare;
+pub mod esc_sim;
 pub mod report;
 pub mod run;
 pub mod sim;

@@ -12,9 +12,9 @@ use rig_ipc::ipc::{self, Transport};
 use rig_msgs::{Health, ProcessRole, ProcessState, RunCommand, RunControl, RunMode, Stamp};
 use serde::Serialize;
 
-use crate::resolve::{ResolvedRun, RunArgs};
+use crate::resolve::ResolvedRun;
 use esc_bridge::setup::CanSetup;
-use rig_ipc::handover::{Handover, HandoverError, RunPlan};
+use rig_ipc::handover::{self, Handover, HandoverError, RunPlan};
 
 use super::{CanLaunch, EmulatorStartFailure, INTERRUPTED, LaunchError, output_error};
 
@@ -61,7 +61,9 @@ impl Process {
     }
 }
 
-pub(super) fn sibling_binary(name: &str) -> PathBuf {
+/// The binary `name` beside the running one (the workspace builds every
+/// binary into one folder).
+pub fn sibling_binary(name: &str) -> PathBuf {
     std::env::current_exe()
         .ok()
         .and_then(|exe| exe.parent().map(Path::to_path_buf))
@@ -121,24 +123,16 @@ impl Emulator {
 /// Starts `esc-sim` and waits until it listens on the interface.
 pub(super) fn start_emulator(
     run: &ResolvedRun,
-    args: &RunArgs,
     can: &CanLaunch,
     interface: &str,
     logs_dir: &Path,
     ready_timeout: Duration,
 ) -> Result<Emulator, LaunchError> {
     let log = logs_dir.join("esc-sim.log");
-    let mut args_out = vec![
-        args.scenario.display().to_string(),
-        "--can".to_string(),
-        interface.to_string(),
-        "--mode".to_string(),
-        run.plan.mode.name().to_string(),
-        "--status-rate-hz".to_string(),
-        can.status_rate_hz.to_string(),
-        "--period-us".to_string(),
-        (run.plan.period_ns / 1000).to_string(),
-    ];
+    let mut setup = run.scenario.emulator_setup(interface.to_string());
+    setup.mode = run.plan.mode;
+    setup.period_us = run.plan.period_ns / 1000;
+    setup.status_rate_hz = can.status_rate_hz;
     if run.plan.mode == RunMode::Lockstep {
         // In lockstep the emulated ESCs are stepped by the rig's commands,
         // so a gap between commands is the rig waiting, and the rig's own
@@ -146,11 +140,15 @@ pub(super) fn start_emulator(
         // ESCs' 200 ms default a host that pauses the rig for longer (an
         // emulated VM under load does) stops the motors mid-run and the
         // run stops being a function of its commands.
-        args_out.extend([
-            "--command-timeout-ms".to_string(),
-            run.plan.input_timeout_ms.to_string(),
-        ]);
+        setup.command_timeout_ms = run.plan.input_timeout_ms;
     }
+    setup.emulator_config()?;
+    let description = logs_dir.join("esc-sim.run.toml");
+    handover::write_toml(&setup, &description).map_err(|source| LaunchError::Handover {
+        process: "esc-sim",
+        source,
+    })?;
+    let args_out = vec!["--run".to_string(), description.display().to_string()];
     let child = spawn_child("esc-sim", &sibling_binary("esc-sim"), &args_out, &log)?;
     let mut emulator = Emulator {
         child,

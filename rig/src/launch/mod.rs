@@ -50,6 +50,7 @@ use crate::rerun::{RecorderError, RerunRecorder};
 use crate::resolve::{CanArgs, ResolveError, RunArgs};
 use rig_ipc::handover::HandoverError;
 
+pub use children::sibling_binary;
 use children::{spawn, start_emulator, stop_and_reap, surface_warnings};
 pub use diagnosis::{Diagnosis, Stall};
 use lock::lock_rig;
@@ -193,6 +194,8 @@ pub enum LaunchError {
     },
     #[error("the scenario cannot be built: {0}")]
     Build(#[from] rig_msgs::InvalidField),
+    #[error("the emulated ESCs: {0}")]
+    EmulatorSetup(#[from] esc_bridge::setup::EmulatorSetupError),
     #[error("cannot hand {process} its run: {source}")]
     Handover {
         process: &'static str,
@@ -250,7 +253,7 @@ impl LaunchError {
     /// Exit code of `rig run`: 2 bad input, 3 output, 4 run failure, 130 Ctrl-C.
     pub fn exit_code(&self) -> u8 {
         match self {
-            Self::Resolve(_) | Self::Build(_) | Self::RealEscs(_) => 2,
+            Self::Resolve(_) | Self::Build(_) | Self::EmulatorSetup(_) | Self::RealEscs(_) => 2,
             Self::Output { .. } | Self::Handover { .. } => 3,
             Self::Interrupted { .. } => 130,
             _ => 4,
@@ -372,7 +375,6 @@ pub fn launch(options: LaunchOptions<'_>) -> Result<RunOutcome, LaunchError> {
     let mut emulator = match (&can, &interface) {
         (Some(can), Some(interface)) if can.emulator => Some(start_emulator(
             &run,
-            options.args,
             can,
             interface,
             &logs_dir,

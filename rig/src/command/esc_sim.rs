@@ -1,0 +1,95 @@
+//! `rig esc-sim`: emulated DroneCAN ESCs on a CAN interface, on their own
+//! (what `rig run --can` starts beside the rig). It resolves the scenario's
+//! motor model and the flags into one description, writes it to
+//! `OUT/esc-sim.run.toml`, and becomes `esc-sim --run` on it (exec: the
+//! same process, so its pid, signals and exit status are the emulator's).
+
+use std::os::unix::process::CommandExt as _;
+use std::path::PathBuf;
+
+use anyhow::Context as _;
+use esc_bridge::setup::emulator_defaults as defaults;
+use rig::resolve::ModeArg;
+use rig_ipc::handover;
+
+use super::load;
+use crate::cli::Failure;
+
+/// The arguments of `rig esc-sim`.
+#[derive(clap::Args)]
+pub struct EscSimArgs {
+    /// Scenario whose motor model (speed range, time constant, initial
+    /// speed) the emulated motors use.
+    scenario: PathBuf,
+    /// CAN interface (e.g. vcan0).
+    #[arg(long, value_name = "IFACE")]
+    can: String,
+    /// lockstep: answer each RawCommand at once; realtime: own clock, one
+    /// 1 ms tick per `--period-us`.
+    #[arg(long, value_enum, default_value = "lockstep")]
+    mode: ModeArg,
+    /// Realtime: wall-clock µs per emulated 1 ms tick (1000..=10000; 1000 is
+    /// real time), the rig's `--period-us`. Status rate and command timeout
+    /// are in emulated time, so they slow down with it.
+    #[arg(long, default_value_t = 1000, value_parser = clap::value_parser!(u64).range(1000..=10_000))]
+    period_us: u64,
+    /// Number of ESC nodes (1..=20); ESC i has ESC index i.
+    #[arg(long, default_value_t = defaults::ESC_COUNT, value_parser = clap::value_parser!(u8).range(1..=20))]
+    escs: u8,
+    /// Node id of ESC index 0; ESC i is this + i (all within 1..=127).
+    #[arg(long, default_value_t = defaults::FIRST_NODE_ID, value_parser = clap::value_parser!(u8).range(1..=127))]
+    first_node_id: u8,
+    /// Realtime: esc.Status rate per ESC, Hz (a divisor of 1000: 1, 2, 4, 5,
+    /// 8, 10, …, 500, 1000).
+    #[arg(long, default_value_t = defaults::STATUS_RATE_HZ)]
+    status_rate_hz: u32,
+    /// Stop a motor when its last command is this old, ms (1..=60000;
+    /// AP_Periph's ESC_CMD_TIMO default is 200).
+    #[arg(long, default_value_t = defaults::COMMAND_TIMEOUT_MS, value_parser = clap::value_parser!(u64).range(1..=60_000))]
+    command_timeout_ms: u64,
+    /// Supply voltage reported in esc.Status, V (0..=100).
+    #[arg(long, default_value_t = defaults::SUPPLY_VOLTAGE_V)]
+    supply_voltage_v: f32,
+    /// Run the motors without waiting for SafetyState/ArmingStatus.
+    #[arg(long)]
+    no_arming: bool,
+    /// Exit after this many seconds of wall time (default: until SIGTERM).
+    #[arg(long)]
+    duration_s: Option<f64>,
+    /// Write every frame sent and received (candump -L format).
+    #[arg(long, value_name = "FILE")]
+    can_log: Option<PathBuf>,
+    /// Folder for the resolved description `esc-sim.run.toml`.
+    #[arg(long, default_value = "out/esc-sim")]
+    out: PathBuf,
+}
+
+/// Runs `rig esc-sim`: returns only when the emulator cannot be started.
+pub fn execute(args: EscSimArgs) -> Result<(), Failure> {
+    let scenario = load(&args.scenario, None)?;
+    let mut setup = scenario.emulator_setup(args.can);
+    setup.mode = args.mode.into();
+    setup.period_us = args.period_us;
+    setup.esc_count = args.escs;
+    setup.first_node_id = args.first_node_id;
+    setup.status_rate_hz = args.status_rate_hz;
+    setup.command_timeout_ms = args.command_timeout_ms;
+    setup.supply_voltage_v = args.supply_voltage_v;
+    setup.require_arming = !args.no_arming;
+    setup.duration_s = args.duration_s;
+    setup.can_log = args.can_log;
+    setup.emulator_config().map_err(Failure::input)?;
+    std::fs::create_dir_all(&args.out)
+        .with_context(|| format!("cannot create {}", args.out.display()))
+        .map_err(Failure::output)?;
+    let description = args.out.join("esc-sim.run.toml");
+    handover::write_toml(&setup, &description).map_err(Failure::output)?;
+    let binary = rig::launch::sibling_binary("esc-sim");
+    let error = std::process::Command::new(&binary)
+        .arg("--run")
+        .arg(&description)
+        .exec();
+    Err(Failure::output(
+        anyhow::Error::new(error).context(format!("cannot start {}", binary.display())),
+    ))
+}
