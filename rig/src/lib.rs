@@ -4,6 +4,8 @@
 //! command-line shell around it; `chain-bench` is the shell of
 //! `bench::chain`.
 
+#![warn(missing_docs)]
+
 pub mod bench;
 pub mod compare;
 pub mod launch;

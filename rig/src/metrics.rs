@@ -26,27 +26,44 @@ use rig_scenario::Scenario;
 /// Scores of one attitude axis.
 #[derive(Clone, Debug, Default, PartialEq, Serialize)]
 pub struct AttitudeAxisMetrics {
+    /// RMS of the error e = reference − actual (yaw wrapped to ±π) over the
+    /// scoring window, rad.
     pub rms_rad: f64,
+    /// Integral of |e| over the window (IAE), rad·s.
     pub iae_rad_s: f64,
+    /// Integral of (t − window start)·|e| over the window (ITAE), rad·s².
     pub itae_rad_s2: f64,
+    /// Signed error of largest magnitude in the window, rad.
     pub peak_deviation_rad: f64,
+    /// Simulation time of that peak, s.
     pub peak_time_s: f64,
+    /// From the onset until |e| re-enters the recovery band and stays there
+    /// to the end, s; 0 if it never left, `None` if not recovered.
     pub recovery_time_s: Option<f64>,
+    /// ∫τ² dt of the commanded body torque on this axis (x for roll, y for
+    /// pitch, z for yaw) over the window, N²·m²·s.
     pub control_effort_n2_m2_s: f64,
+    /// Total variation Σ|Δτ| of that torque between scored ticks, N·m.
     pub control_variation_n_m: f64,
 }
 
 /// Scores of one position axis.
 #[derive(Clone, Debug, Default, PartialEq, Serialize)]
 pub struct PositionAxisMetrics {
+    /// RMS of the error reference − actual along this world axis over the
+    /// scoring window, m.
     pub rmse_m: f64,
+    /// Signed position error of largest magnitude in the window, m.
     pub peak_deviation_m: f64,
+    /// From the onset until |error| re-enters the position band and stays
+    /// there to the end, s; 0 if it never left, `None` if not recovered.
     pub recovery_time_s: Option<f64>,
 }
 
 /// First touchdown, when there was one.
 #[derive(Clone, Debug, PartialEq, Serialize)]
 pub struct Touchdown {
+    /// Simulation time of the touchdown tick, s.
     pub time_s: f64,
     /// Vertical speed relative to the surface, m/s (negative: descending).
     pub relative_vz_m_s: f64,
@@ -55,21 +72,38 @@ pub struct Touchdown {
 /// Everything in `metrics.json`.
 #[derive(Clone, Debug, PartialEq, Serialize)]
 pub struct RunMetrics {
+    /// Scenario name (`[scenario] name`).
     pub scenario: String,
+    /// Attitude law that flew the run (`adrc`, `ladrc`, `pid`, `pid-weak`).
     pub controller: String,
+    /// Seed of the run.
     pub seed: u64,
+    /// Ticks run, scored or not (before the window, after touchdown).
     pub ticks: u64,
+    /// Start of the scoring window (`metrics.start_s`), s.
     pub window_start_s: f64,
+    /// Time recovery is measured from, s: `metrics.onset_s`, else the
+    /// disturbance onset, else the window start.
     pub onset_s: f64,
+    /// Attitude recovery band (`metrics.recovery_band_rad`), rad.
     pub recovery_band_rad: f64,
+    /// Position recovery band (`metrics.position_band_m`), m.
     pub position_band_m: f64,
+    /// Scores of the roll angle.
     pub roll: AttitudeAxisMetrics,
+    /// Scores of the pitch angle.
     pub pitch: AttitudeAxisMetrics,
+    /// Scores of the yaw angle.
     pub yaw: AttitudeAxisMetrics,
+    /// Scores of the x position, world frame.
     pub x: PositionAxisMetrics,
+    /// Scores of the y position, world frame.
     pub y: PositionAxisMetrics,
+    /// Scores of the z position, world frame.
     pub z: PositionAxisMetrics,
+    /// Share of scored ticks in which the mixer saturated a rotor, %.
     pub saturated_percent: f64,
+    /// First touchdown, where scoring stopped (`None`: never touched down).
     pub touchdown: Option<Touchdown>,
 }
 
@@ -135,6 +169,9 @@ pub struct MetricsAccumulator {
 }
 
 impl MetricsAccumulator {
+    /// Starts empty for `scenario` flown by `controller` (its name); recovery
+    /// is measured from `metrics.onset_s`, else `disturbance_onset_s`, else
+    /// the window start.
     pub fn new(scenario: &Scenario, controller: &str, disturbance_onset_s: Option<f64>) -> Self {
         let metrics = &scenario.metrics;
         let onset_s = metrics
@@ -162,6 +199,8 @@ impl MetricsAccumulator {
         }
     }
 
+    /// Adds one tick: notes the first touchdown, and scores the tick if it is
+    /// in the window and before touchdown.
     pub fn push(&mut self, record: &TickRecord) {
         let t_s = tick_time_s(record.plant.stamp.tick);
         self.ticks += 1;
@@ -205,6 +244,7 @@ impl MetricsAccumulator {
         self.saturated += u64::from(debug.is_saturated());
     }
 
+    /// The scores of every tick pushed.
     pub fn finish(self) -> RunMetrics {
         let count = self.count.max(1) as f64;
         let attitude_axis = |axis: usize| {

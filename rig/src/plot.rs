@@ -13,7 +13,9 @@ use crate::run::TraceSample;
 
 /// One controller's trace and its plot colour.
 pub struct Series<'a> {
+    /// Legend label (the controller's name).
     pub label: &'a str,
+    /// The trace to plot; its colour follows its position in the slice.
     pub trace: &'a [TraceSample],
 }
 

@@ -27,7 +27,9 @@ pub const REALTIME_PERIOD_US: u64 = rig_msgs::TICK_PERIOD_NS / 1000;
 /// `--mode` values.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum)]
 pub enum ModeArg {
+    /// As fast as possible: every tick waits for all its inputs.
     Lockstep,
+    /// Tick k is released at t0 + k·period (see `--period-us`).
     Realtime,
 }
 
@@ -181,22 +183,33 @@ impl ResolvedRun {
 /// Why a command line could not be resolved.
 #[derive(Debug, thiserror::Error)]
 pub enum ResolveError {
+    /// The scenario could not be loaded or validated.
     #[error(transparent)]
     Scenario(#[from] ScenarioError),
+    /// `--rig-id` cannot name a rig.
     #[error("{0}")]
     RigId(ipc::InvalidRigId),
+    /// The resolved scenario could not be serialised for the configuration
+    /// hash.
     #[error("cannot serialise the resolved scenario for its hash: {0}")]
     Hash(#[source] toml::ser::Error),
+    /// `--period-us` other than real time with `--mode lockstep`.
     #[error(
         "--period-us {period_us}: applies to --mode realtime only (lockstep runs as fast as it can)"
     )]
-    PeriodInLockstep { period_us: u64 },
+    PeriodInLockstep {
+        /// The `--period-us` given.
+        period_us: u64,
+    },
+    /// Realtime: `--peer-timeout-ms` shorter than 5 periods.
     #[error(
         "--period-us {period_us} with --peer-timeout-ms {peer_timeout_ms}: the peer timeout must be at least 5 periods ({} ms), or a healthy peer between two ticks looks stalled",
         period_us.div_ceil(200)
     )]
     PeriodBeyondPeerTimeout {
+        /// The `--period-us` given.
         period_us: u64,
+        /// The `--peer-timeout-ms` given.
         peer_timeout_ms: u64,
     },
 }

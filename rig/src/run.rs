@@ -16,13 +16,19 @@ use rig_scenario::Scenario;
 /// Why a run failed.
 #[derive(Debug, thiserror::Error)]
 pub enum RunError {
+    /// A node could not be built from the scenario (a field out of range).
     #[error("scenario rejected: {0}")]
     Invalid(#[from] InvalidField),
+    /// The plant received an input stamped for another tick.
     #[error("tick chain broken: {0}")]
     Stale(#[from] StaleInput),
+    /// Creating the output folder, or writing `telemetry.csv` or
+    /// `metrics.json`, failed.
     #[error("cannot write {path}: {source}")]
     Output {
+        /// The folder or file.
         path: PathBuf,
+        /// The I/O error.
         #[source]
         source: std::io::Error,
     },
@@ -34,11 +40,18 @@ pub const TRACE_DECIMATION: u64 = 10;
 /// One sample of the figure trace.
 #[derive(Clone, Copy, Debug, Default, PartialEq)]
 pub struct TraceSample {
+    /// Simulation time, s.
     pub t_s: f64,
+    /// True attitude, ZYX Euler `[roll, pitch, yaw]`, rad.
     pub attitude_rpy_rad: [f64; 3],
+    /// Attitude reference from the outer loop, `[roll, pitch, yaw]`, rad.
     pub attitude_ref_rpy_rad: [f64; 3],
+    /// True CG position, world frame, m.
     pub position_world_m: [f64; 3],
+    /// Position reference, world frame, m.
     pub position_ref_world_m: [f64; 3],
+    /// The controller's estimate of the total disturbance per attitude axis
+    /// (ESO z3; PID: 0), rad/s².
     pub disturbance_estimate_rad_s2: [f64; 3],
 }
 
@@ -59,7 +72,10 @@ impl TraceSample {
 /// What a finished run returns.
 #[derive(Clone, Debug)]
 pub struct RunResult {
+    /// The run's scores (what `metrics.json` holds).
     pub metrics: RunMetrics,
+    /// Every [`TRACE_DECIMATION`]-th tick, for figures (empty unless
+    /// [`RunOptions::trace`]).
     pub trace: Vec<TraceSample>,
 }
 

@@ -22,9 +22,13 @@ use rig_scenario::Scenario;
 /// Everything exchanged during one tick.
 #[derive(Clone, Copy, Debug, Default, PartialEq)]
 pub struct TickRecord {
+    /// Plant state k, which the other three were computed from.
     pub plant: PlantState,
+    /// Disturbance k, computed from that state (input of the step k → k+1).
     pub disturbance: Disturbance,
+    /// Motor command k, computed from that state.
     pub command: MotorCommand,
+    /// The ESC side's answer to command k: the rotor speeds for k → k+1.
     pub esc: EscFeedback,
 }
 
@@ -71,6 +75,7 @@ impl Simulation {
         })
     }
 
+    /// The attitude law the controller runs.
     pub fn controller_kind(&self) -> ControllerKind {
         self.controller.kind()
     }
@@ -85,6 +90,8 @@ impl Simulation {
         self.plant.tick()
     }
 
+    /// Earliest event or gust start of the disturbance model, s (`None`
+    /// without either): where recovery is measured from by default.
     pub fn disturbance_onset_s(&self) -> Option<f64> {
         self.disturbance.onset_s()
     }

@@ -187,6 +187,7 @@ impl<W: Write> TelemetryWriter<W> {
         Ok(Self { out })
     }
 
+    /// Writes the row of one tick.
     pub fn write(&mut self, record: &TickRecord) -> io::Result<()> {
         write!(self.out, "{}", record.plant.stamp.tick)?;
         for value in float_values(record) {

@@ -86,87 +86,144 @@ pub(super) fn install_interrupt_handler() {
 /// Why `rig run` failed.
 #[derive(Debug, thiserror::Error)]
 pub enum LaunchError {
+    /// The command line or the scenario could not be resolved.
     #[error(transparent)]
     Resolve(#[from] ResolveError),
+    /// An iceoryx2 operation of the launcher failed.
     #[error(transparent)]
     Ipc(#[from] ipc::IpcError),
+    /// Live iceoryx2 nodes already exist under this rig id.
     #[error(
         "rig id `{rig_id}` is in use: {alive} live iceoryx2 node(s) under prefix {prefix} (another `rig run --rig-id {rig_id}`?)"
     )]
     RigInUse {
+        /// The rig id (`--rig-id`).
         rig_id: String,
+        /// Number of live nodes found.
         alive: usize,
+        /// The rig id's iceoryx2 prefix, `rig_<id>_`.
         prefix: String,
     },
+    /// Another launcher holds this rig id's lock.
     #[error(
         "rig id `{rig_id}` is in use: another launcher holds {} (another `rig run --rig-id {rig_id}`?)",
         path.display()
     )]
-    RigLocked { rig_id: String, path: PathBuf },
+    RigLocked {
+        /// The rig id (`--rig-id`).
+        rig_id: String,
+        /// The lock file ([`rig_lock_path`]).
+        path: PathBuf,
+    },
+    /// Real ESCs (`--no-esc-sim`) with a mode or period they cannot run in;
+    /// the text says what is needed.
     #[error("--no-esc-sim (real ESCs) {0}")]
     RealEscs(&'static str),
+    /// The rig id's lock file could not be opened, created or locked.
     #[error("cannot lock rig id `{rig_id}` with {}: {source}", path.display())]
     Lock {
+        /// The rig id (`--rig-id`).
         rig_id: String,
+        /// The lock file ([`rig_lock_path`]).
         path: PathBuf,
+        /// The I/O error.
         #[source]
         source: std::io::Error,
     },
+    /// A child process could not be started.
     #[error("cannot start {process} ({path}): {source}")]
     Spawn {
+        /// Its name (`plant-proc`, …, `esc-sim`).
         process: &'static str,
+        /// The binary.
         path: PathBuf,
+        /// The I/O error.
         #[source]
         source: std::io::Error,
     },
+    /// Processes did not report ready within the ready timeout.
     #[error("{missing} did not report ready within {waited_s} s")]
-    NotReady { missing: String, waited_s: u64 },
+    NotReady {
+        /// The processes that had not, comma-separated.
+        missing: String,
+        /// The ready timeout, s.
+        waited_s: u64,
+    },
+    /// A process reported ready with a configuration hash other than the
+    /// launcher's.
     #[error("{process} resolved another configuration (hash {theirs:016x}, launcher {ours:016x})")]
     ConfigMismatch {
+        /// The process.
         process: &'static str,
+        /// The hash it reported.
         theirs: u64,
+        /// The launcher's hash.
         ours: u64,
     },
+    /// Lockstep: a message of a tick never reached the recorder (a later one
+    /// came first).
     #[error(
         "recorder: messages out of order at tick {tick} (plant {}, disturbance {}, command {}, ESC {}): lockstep must deliver every tick",
         ticks[0], ticks[1], ticks[2], ticks[3]
     )]
     OutOfOrder {
+        /// The tick the recorder expected next.
         tick: u64,
         /// The tick of the oldest pending plant state, disturbance, command
         /// and ESC feedback.
         ticks: [u64; 4],
     },
+    /// Streaming the run to Rerun failed.
     #[error("recording to Rerun: {0}")]
     Rerun(#[source] RecorderError),
+    /// `esc-sim` exited, or did not start listening within the ready timeout.
     #[error("esc-sim on {interface} {failure}{}", log_suffix(last_line))]
     EmulatorStart {
+        /// The CAN interface it was started on.
         interface: String,
+        /// How it failed.
         failure: EmulatorStartFailure,
+        /// The last non-empty line of its log (`logs/esc-sim.log`), if any.
         last_line: Option<String>,
     },
+    /// A process reported a failure before the run started.
     #[error("{process} failed before the run started{}", log_suffix(last_line))]
     FailedBeforeStart {
+        /// The process.
         process: &'static str,
+        /// The last non-empty line of its log (`logs/<process>.log`), if any.
         last_line: Option<String>,
     },
+    /// A process exited before the run started.
     #[error("{process} {exit} before the run started{}", log_suffix(last_line))]
     ExitedBeforeStart {
+        /// The process.
         process: &'static str,
         /// How it ended (`exited with status 2`, `was killed by signal 9`).
         exit: String,
+        /// The last non-empty line of its log (`logs/<process>.log`), if any.
         last_line: Option<String>,
     },
+    /// A health report carried an unknown process code.
     #[error("malformed health report: {0}")]
     MalformedHealth(#[source] BadCode),
+    /// A process's health report carried an unknown state code.
     #[error("malformed health report from {process}: {source}")]
     MalformedHealthFrom {
+        /// The process that sent it.
         process: &'static str,
+        /// The bad code.
         #[source]
         source: BadCode,
     },
+    /// Every tick was recorded, but processes did not report done in time.
     #[error("every tick was recorded, but {missing} did not report done within {waited_ms} ms")]
-    NotDone { missing: String, waited_ms: u128 },
+    NotDone {
+        /// The processes that had not, comma-separated.
+        missing: String,
+        /// How long the launcher waited after the last tick, ms.
+        waited_ms: u128,
+    },
     /// A process died or reported a failure during the run: the diagnosis
     /// names the culprit and the tick.
     #[error("{0}")]
@@ -180,25 +237,42 @@ pub enum LaunchError {
         log_suffix(last_line)
     )]
     EmulatorDied {
+        /// The run's own failure.
         run: Box<LaunchError>,
+        /// How `esc-sim` exited.
         status: ExitStatus,
+        /// The last non-empty line of its log (`logs/esc-sim.log`), if any.
         last_line: Option<String>,
     },
+    /// SIGINT or SIGTERM reached the launcher: the processes were stopped and
+    /// the files flushed.
     #[error("interrupted at tick {tick}; processes stopped, files flushed")]
-    Interrupted { tick: u64 },
+    Interrupted {
+        /// Ticks recorded by then (0 before the start).
+        tick: u64,
+    },
+    /// Creating an output folder, or writing an output file, failed.
     #[error("cannot write {path}: {source}")]
     Output {
+        /// The folder or file.
         path: PathBuf,
+        /// The I/O (or JSON serialisation) error.
         #[source]
         source: std::io::Error,
     },
+    /// A process's setup could not be built from the scenario (a field out of
+    /// range).
     #[error("the scenario cannot be built: {0}")]
     Build(#[from] rig_msgs::InvalidField),
+    /// The emulated ESCs' setup was rejected.
     #[error("the emulated ESCs: {0}")]
     EmulatorSetup(#[from] esc_bridge::setup::EmulatorSetupError),
+    /// A process's handover (`logs/<process>.run.toml`) could not be written.
     #[error("cannot hand {process} its run: {source}")]
     Handover {
+        /// The process.
         process: &'static str,
+        /// The handover error.
         #[source]
         source: HandoverError,
     },
@@ -210,7 +284,10 @@ pub enum EmulatorStartFailure {
     /// It exited.
     Exited(ExitStatus),
     /// It did not print its ready line within this many seconds.
-    NotListening { waited_s: u64 },
+    NotListening {
+        /// The ready timeout, s.
+        waited_s: u64,
+    },
 }
 
 impl std::fmt::Display for EmulatorStartFailure {
@@ -263,7 +340,9 @@ impl LaunchError {
 
 /// Result of a finished run.
 pub struct RunOutcome {
+    /// The run's scores (what `metrics.json` holds).
     pub metrics: RunMetrics,
+    /// The run's timing (what `timing.json` holds).
     pub timing: RunTiming,
 }
 
@@ -280,7 +359,10 @@ pub(super) fn output_error(path: &Path) -> impl FnOnce(std::io::Error) -> Launch
 
 /// Options of `rig run` beyond the per-process ones.
 pub struct LaunchOptions<'a> {
+    /// The run's command-line options; `launch` resolves them.
     pub args: &'a RunArgs,
+    /// Folder for `metrics.json`, `timing.json`, `telemetry.csv` and `logs/`
+    /// (each process's log and handover), created if missing.
     pub out_dir: &'a Path,
     /// Write `telemetry.csv` (metrics and timing are always written).
     pub telemetry: bool,
