@@ -417,7 +417,10 @@ impl CanEscBridge {
             Err(error) => {
                 let counter = match error {
                     RxError::CrcMismatch { .. } => &mut self.stats.crc_errors,
-                    RxError::UnexpectedDataType(_) | RxError::UnsupportedKind => {
+                    RxError::UnexpectedDataType(_)
+                    | RxError::UnexpectedService(_)
+                    | RxError::NotAddressedToUs { .. }
+                    | RxError::AnonymousMultiFrame => {
                         &mut self.stats.unexpected_frames
                     }
                     // Well-formed frames whose neighbours are missing: lost

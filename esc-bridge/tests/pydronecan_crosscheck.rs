@@ -18,12 +18,13 @@
 //! path (encode, segment, reassemble, decode, candump formatting) never
 //! allocates.
 
+mod support;
+
 use rig_msgs::noise::SplitMix64;
 use std::alloc::{GlobalAlloc, Layout, System};
 use std::cell::Cell;
 use std::fmt::Write as _;
 use std::path::PathBuf;
-use std::process::Command;
 
 use esc_bridge::dronecan::{
     ArmingStatus, CanFrame, EscStatus, Message, NodeHealth, NodeId, NodeMode, NodeStatus, Priority,
@@ -31,11 +32,6 @@ use esc_bridge::dronecan::{
     encode_transfer, f16_bits_to_f32, parse_candump_line,
 };
 use serde_json::{Value, json};
-
-const DEFAULT_PYTHON: &str = "/var/tmp/quadrig-venv/bin/python";
-const INSTALL_HINT: &str = "create the venv with `python3 -m venv /var/tmp/quadrig-venv && \
-     /var/tmp/quadrig-venv/bin/pip install dronecan==1.0.27 python-can`, or point \
-     QUADRIG_PYTHON at an interpreter that has both";
 
 /// Counts allocations per thread, so parallel tests do not disturb each other.
 struct CountingAllocator;
@@ -339,55 +335,9 @@ fn all_types_receiver() -> Receiver {
     ])
 }
 
-fn python() -> PathBuf {
-    std::env::var_os("QUADRIG_PYTHON")
-        .map(PathBuf::from)
-        .unwrap_or_else(|| PathBuf::from(DEFAULT_PYTHON))
-}
-
-/// Fails (never skips) when the interpreter or pydronecan is missing.
-fn require_pydronecan() -> PathBuf {
-    let python = python();
-    let output = Command::new(&python)
-        .args(["-c", "import dronecan, can"])
-        .output()
-        .unwrap_or_else(|error| {
-            panic!(
-                "cannot run the Python interpreter {}: {error}; {INSTALL_HINT}",
-                python.display()
-            )
-        });
-    assert!(
-        output.status.success(),
-        "{} cannot import dronecan and python-can:\n{}\n{INSTALL_HINT}",
-        python.display(),
-        String::from_utf8_lossy(&output.stderr)
-    );
-    python
-}
-
-/// Runs the script and parses its JSON lines.
+/// Runs `tests/pydronecan_crosscheck.py` and parses its JSON lines.
 fn run_script(args: &[&str]) -> Vec<Value> {
-    let python = require_pydronecan();
-    let script = concat!(
-        env!("CARGO_MANIFEST_DIR"),
-        "/tests/pydronecan_crosscheck.py"
-    );
-    let output = Command::new(&python)
-        .arg(script)
-        .args(args)
-        .output()
-        .expect("run the pydronecan script");
-    assert!(
-        output.status.success(),
-        "pydronecan script {args:?} failed:\n{}",
-        String::from_utf8_lossy(&output.stderr)
-    );
-    String::from_utf8(output.stdout)
-        .expect("UTF-8 output")
-        .lines()
-        .map(|line| serde_json::from_str(line).unwrap_or_else(|e| panic!("{e}: {line}")))
-        .collect()
+    support::run_script("pydronecan_crosscheck.py", args)
 }
 
 #[test]

@@ -103,6 +103,14 @@ impl<'a> BitWriter<'a> {
         self.write_unsigned(u64::from(bits), 16)
     }
 
+    /// Writes `bytes` as `uint8` items, in order.
+    pub fn write_bytes(&mut self, bytes: &[u8]) -> Result<(), EncodeError> {
+        for &byte in bytes {
+            self.write_unsigned(u64::from(byte), 8)?;
+        }
+        Ok(())
+    }
+
     /// Zero-pads the last byte and returns the number of bytes used.
     pub fn finish(self) -> usize {
         let used_bits_in_last_byte = self.bit_position % 8;
@@ -220,6 +228,14 @@ impl<'a> BitReader<'a> {
     /// Reads a float16 field; the conversion is exact.
     pub fn read_float16(&mut self) -> Result<f32, DecodeError> {
         Ok(f16_bits_to_f32(self.read_unsigned(16)? as u16))
+    }
+
+    /// Fills `out` with `uint8` items, in order.
+    pub fn read_bytes(&mut self, out: &mut [u8]) -> Result<(), DecodeError> {
+        for byte in out {
+            *byte = self.read_unsigned(8)? as u8;
+        }
+        Ok(())
     }
 
     /// Takes `count` (1..=8) bits, the first one becoming the most

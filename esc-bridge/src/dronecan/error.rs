@@ -66,11 +66,12 @@ pub enum EncodeError {
         /// Payload length, bytes.
         len: usize,
     },
-    /// A [`super::Transmitter`] already keeps transfer-ID counters for as
-    /// many data types as it can hold and was asked to send a new one.
-    #[error("transfer-ID table is full ({capacity} data types already in use)")]
+    /// A [`super::Transmitter`] already keeps as many transfer-ID counters
+    /// as it can hold (one per message type, one per service and
+    /// destination) and was asked to send a new kind of transfer.
+    #[error("transfer-ID table is full ({capacity} message types and requests already in use)")]
     TransferIdTableFull {
-        /// Data types a transmitter can keep counters for.
+        /// Counters a transmitter can keep.
         capacity: usize,
     },
 }
@@ -134,5 +135,25 @@ pub enum DecodeError {
         expected: u16,
         /// DTID the transfer carries (`u16::MAX` for a non-message transfer).
         actual: u16,
+    },
+    /// A union's tag selects no field.
+    #[error("{union} tag {tag} selects no field")]
+    InvalidUnionTag {
+        /// The union type, e.g. `param.Value`.
+        union: &'static str,
+        /// The tag read.
+        tag: u8,
+    },
+    /// [`super::ReceivedTransfer::decode_service`] on a transfer of
+    /// another port.
+    #[error(
+        "transfer is not a {} of service {expected_service}",
+        if *expected_request { "request" } else { "response" }
+    )]
+    WrongService {
+        /// The service type ID expected.
+        expected_service: u8,
+        /// A request was expected (else a response).
+        expected_request: bool,
     },
 }

@@ -153,6 +153,31 @@ pub enum TransferKind {
     Service,
 }
 
+/// Which of a node's ports a transfer belongs to: with the source node, the
+/// key of its transfer-ID state (`docs/can.md`, Tail byte and transfer IDs).
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
+pub enum Port {
+    /// A message broadcast of this data type ID. An anonymous broadcast
+    /// carries only the low two bits of its data type ID, and is this port
+    /// with those bits (`uavcan.protocol.dynamic_node_id.Allocation`, ID 1,
+    /// is the one anonymous type in use).
+    Message(u16),
+    /// A request of this service type ID.
+    Request(u8),
+    /// A response of this service type ID.
+    Response(u8),
+}
+
+impl fmt::Display for Port {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        match self {
+            Self::Message(id) => write!(f, "message type {id}"),
+            Self::Request(id) => write!(f, "request of service {id}"),
+            Self::Response(id) => write!(f, "response of service {id}"),
+        }
+    }
+}
+
 /// A decoded 29-bit DroneCAN CAN ID (`docs/can.md`, CAN ID).
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
 pub enum CanId {
@@ -197,7 +222,8 @@ impl CanId {
     const SERVICE_NOT_MESSAGE: u32 = 1 << 7;
     const REQUEST_NOT_RESPONSE: u32 = 1 << 15;
     const DISCRIMINATOR_MASK: u16 = 0x3FFF;
-    const ANONYMOUS_DTID_MASK: u8 = 0x3;
+    /// The bits of a data type ID an anonymous frame carries.
+    pub(crate) const ANONYMOUS_DTID_MASK: u8 = 0x3;
 
     /// Packs the fields into the 29-bit identifier.
     pub const fn to_raw(&self) -> u32 {
@@ -306,6 +332,32 @@ impl CanId {
         match *self {
             Self::Message { source, .. } | Self::Service { source, .. } => Some(source),
             Self::Anonymous { .. } => None,
+        }
+    }
+
+    /// The node a service transfer is addressed to; `None` for broadcasts.
+    pub const fn destination(&self) -> Option<NodeId> {
+        match *self {
+            Self::Service { destination, .. } => Some(destination),
+            Self::Message { .. } | Self::Anonymous { .. } => None,
+        }
+    }
+
+    /// The port the transfer belongs to.
+    pub const fn port(&self) -> Port {
+        match *self {
+            Self::Message { data_type_id, .. } => Port::Message(data_type_id),
+            Self::Anonymous {
+                data_type_id_low, ..
+            } => Port::Message((data_type_id_low & Self::ANONYMOUS_DTID_MASK) as u16),
+            Self::Service {
+                service_type_id,
+                request: true,
+                ..
+            } => Port::Request(service_type_id),
+            Self::Service {
+                service_type_id, ..
+            } => Port::Response(service_type_id),
         }
     }
 }

@@ -30,7 +30,27 @@ pub trait Message: Sized {
     fn decode(payload: &[u8]) -> Result<Self, DecodeError>;
 }
 
-fn expect_exact_length(payload: &[u8], expected: usize) -> Result<(), DecodeError> {
+/// One half of a DSDL service type: its request or its response. Both
+/// halves share the service type ID and signature; a response carries the
+/// transfer ID of the request it answers.
+pub trait ServicePayload: Sized {
+    /// Default service type ID: bits 23..16 of a service frame's CAN ID.
+    const SERVICE_TYPE_ID: u8;
+    /// 64-bit signature of the whole service definition (both halves).
+    const SIGNATURE: u64;
+    /// True for the request half, false for the response.
+    const IS_REQUEST: bool;
+    /// Serialised size of the largest value of this half.
+    const MAX_PAYLOAD_BYTES: usize;
+
+    /// Serialises into `out`, returning the payload length in bytes.
+    fn encode(&self, out: &mut [u8]) -> Result<usize, EncodeError>;
+
+    /// Deserialises a complete transfer payload.
+    fn decode(payload: &[u8]) -> Result<Self, DecodeError>;
+}
+
+pub(super) fn expect_exact_length(payload: &[u8], expected: usize) -> Result<(), DecodeError> {
     if payload.len() == expected {
         Ok(())
     } else {
@@ -305,19 +325,30 @@ impl Message for NodeStatus {
     const MAX_PAYLOAD_BYTES: usize = 7;
 
     fn encode(&self, out: &mut [u8]) -> Result<usize, EncodeError> {
-        let mode = self.mode.to_bits()?;
         let mut writer = BitWriter::new(out);
-        writer.write_unsigned(u64::from(self.uptime_s), 32)?;
-        writer.write_unsigned(self.health as u64, 2)?;
-        writer.write_unsigned(u64::from(mode), 3)?;
-        writer.write_unsigned_saturated(u64::from(self.sub_mode), 3)?;
-        writer.write_unsigned(u64::from(self.vendor_specific_status_code), 16)?;
+        self.write_to(&mut writer)?;
         Ok(writer.finish())
     }
 
     fn decode(payload: &[u8]) -> Result<Self, DecodeError> {
         expect_exact_length(payload, Self::MAX_PAYLOAD_BYTES)?;
-        let mut reader = BitReader::new(payload);
+        Self::read_from(&mut BitReader::new(payload))
+    }
+}
+
+impl NodeStatus {
+    /// Packs the fields in place (also nested, in GetNodeInfo's response).
+    pub(super) fn write_to(&self, writer: &mut BitWriter<'_>) -> Result<(), EncodeError> {
+        let mode = self.mode.to_bits()?;
+        writer.write_unsigned(u64::from(self.uptime_s), 32)?;
+        writer.write_unsigned(self.health as u64, 2)?;
+        writer.write_unsigned(u64::from(mode), 3)?;
+        writer.write_unsigned_saturated(u64::from(self.sub_mode), 3)?;
+        writer.write_unsigned(u64::from(self.vendor_specific_status_code), 16)
+    }
+
+    /// Reads the fields in place.
+    pub(super) fn read_from(reader: &mut BitReader<'_>) -> Result<Self, DecodeError> {
         Ok(Self {
             uptime_s: reader.read_unsigned(32)? as u32,
             health: NodeHealth::from_bits(reader.read_unsigned(2)? as u8),
@@ -405,7 +436,8 @@ impl Message for ArmingStatus {
 /// The data types of this module by data type ID, with the short names
 /// tools print for them: the workspace's one DroneCAN data type ID table,
 /// built from each type's [`Message::DATA_TYPE_ID`].
-const DATA_TYPE_NAMES: [(u16, &str); 5] = [
+const DATA_TYPE_NAMES: [(u16, &str); 6] = [
+    (super::protocol::Allocation::DATA_TYPE_ID, "dynamic_node_id.Allocation"),
     (RawCommand::DATA_TYPE_ID, "esc.RawCommand"),
     (EscStatus::DATA_TYPE_ID, "esc.Status"),
     (NodeStatus::DATA_TYPE_ID, "NodeStatus"),

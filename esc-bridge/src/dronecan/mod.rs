@@ -22,6 +22,9 @@
 //!   v0 serialisation rules (Bit packing; float16), which differ from Cyphal v1.
 //! - [`Message`] and the message types the bridge speaks (Data types); their
 //!   data type IDs and short names in one table ([`data_type_name`]).
+//! - [`ServicePayload`] and the node services' types: dynamic node ID
+//!   [`Allocation`], GetNodeInfo, and the parameter services `param.GetSet`
+//!   and `param.ExecuteOpcode` (Node services).
 //! - [`encode_transfer`] / [`Transmitter`] (segmentation, transfer-ID
 //!   counters) and [`Receiver`] (reassembly with libcanard's rules; Tail byte
 //!   and transfer IDs).
@@ -36,6 +39,8 @@ mod float16;
 mod frame;
 mod ids;
 mod messages;
+mod param;
+mod protocol;
 mod reassembly;
 mod transport;
 
@@ -46,14 +51,22 @@ pub use float16::{FLOAT16_MAX, f16_bits_to_f32, f32_to_f16_bits, saturate_to_f16
 pub use frame::{
     CAN_MAX_DATA_BYTES, CAN_MAX_EXTENDED_ID, CanFrame, CandumpLine, FrameError, parse_candump_line,
 };
-pub use ids::{CanId, NodeId, Priority, TailByte, TransferId, TransferKind};
+pub use ids::{CanId, NodeId, Port, Priority, TailByte, TransferId, TransferKind};
 pub use messages::{
     ArmingStatus, EscStatus, Message, NodeHealth, NodeMode, NodeStatus, RawCommand, SafetyState,
-    data_type_name,
+    ServicePayload, data_type_name,
+};
+pub use param::{
+    ExecuteOpcodeRequest, ExecuteOpcodeResponse, GetSetRequest, GetSetResponse, NumericValue,
+    ParamValue,
+};
+pub use protocol::{
+    Allocation, BoundedBytes, GetNodeInfoRequest, GetNodeInfoResponse, HardwareVersion,
+    SoftwareVersion, UniqueId,
 };
 pub use reassembly::{ReceivedTransfer, Receiver, ReceiverConfigError, RxError};
 pub use transport::{
     MAX_RECEIVED_DATA_TYPES, MAX_TRANSFER_FRAMES, MAX_TRANSFER_PAYLOAD_BYTES, RX_SLOT_COUNT,
-    TRANSFER_ID_TIMEOUT_US, TRANSMITTER_CAPACITY, TransferFrames, Transmitter, encode_transfer,
-    segment_transfer,
+    TRANSFER_ID_TIMEOUT_US, TRANSMITTER_CAPACITY, TransferFrames, Transmitter, encode_anonymous,
+    encode_service, encode_transfer, segment_transfer,
 };

@@ -4,8 +4,11 @@
 //! [`super::transport`].
 //!
 //! Receive: [`Receiver`] ports the decisions of libcanard v0's
-//! `canardHandleRxFrame` for message transfers (single interface), keyed by
-//! (source node, data type ID):
+//! `canardHandleRxFrame` (single interface), keyed by (source node, port:
+//! the message type, or the service type and whether request or response).
+//! Service transfers are accepted only when addressed to the receiver's own
+//! node. Anonymous transfers are single frames and carry no transfer-ID
+//! state, so they are delivered as they come, as libcanard does.
 //!
 //! - A start frame restarts its slot if the slot is new, if 2 s passed since
 //!   the slot's last start frame, if a transfer is half-received, or if the
@@ -34,8 +37,8 @@
 use super::DecodeError;
 use super::crc::TransferCrc;
 use super::frame::CanFrame;
-use super::ids::{CanId, NodeId, Priority, TailByte, TransferId};
-use super::messages::Message;
+use super::ids::{CanId, NodeId, Port, Priority, TailByte, TransferId};
+use super::messages::{Message, ServicePayload};
 use super::transport::{
     CRC_BYTES, MAX_RECEIVED_DATA_TYPES, MAX_TRANSFER_PAYLOAD_BYTES, RX_SLOT_COUNT,
     TRANSFER_ID_TIMEOUT_US,
@@ -50,13 +53,25 @@ pub enum RxError {
     /// The frame's ID does not decode ([`CanId::from_raw`]).
     #[error("invalid CAN ID: {0}")]
     InvalidCanId(DecodeError),
-    /// Service and anonymous transfers (only message broadcasts are
-    /// reassembled).
-    #[error("service or anonymous frame: only message transfers are supported")]
-    UnsupportedKind,
-    /// A message of a data type (the DTID carried) not in the receiver's list.
+    /// A message of a data type (the DTID carried; its low two bits for an
+    /// anonymous frame) not in the receiver's list.
     #[error("data type {0} is not one this receiver was configured with")]
     UnexpectedDataType(u16),
+    /// A service request or response addressed to this node of a service
+    /// not in the receiver's list.
+    #[error("{0} is not one this receiver was configured with")]
+    UnexpectedService(Port),
+    /// A service transfer addressed to another node (every service frame,
+    /// for a receiver without a node ID of its own).
+    #[error("service transfer addressed to node {destination}, not to this node")]
+    NotAddressedToUs {
+        /// The node it is for.
+        destination: NodeId,
+    },
+    /// An anonymous frame that is not a whole transfer (anonymous transfers
+    /// are single-frame).
+    #[error("anonymous frame that is not a single-frame transfer")]
+    AnonymousMultiFrame,
     /// A start frame from a new (source, data type) while every slot is
     /// owned and none has been silent past the transfer-ID timeout.
     #[error("all {capacity} reassembly slots are in use")]
@@ -121,15 +136,16 @@ pub enum ReceiverConfigError {
         /// Data types a receiver holds.
         capacity: usize,
     },
-    /// The same data type ID appears twice in the list.
-    #[error("data type {data_type_id} is listed twice")]
-    DuplicateDataType {
-        /// The repeated data type ID.
-        data_type_id: u16,
+    /// The same port (message type, or service and direction) appears
+    /// twice in the list.
+    #[error("{port} is listed twice")]
+    DuplicatePort {
+        /// The repeated port.
+        port: Port,
     },
 }
 
-/// A completely received, CRC-checked message transfer.
+/// A completely received (CRC-checked when multi-frame) transfer.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub struct ReceivedTransfer {
     can_id: CanId,
@@ -153,7 +169,7 @@ impl ReceivedTransfer {
         }
     }
 
-    /// The CAN ID of the transfer's frames (always [`CanId::Message`]).
+    /// The CAN ID of the transfer's frames.
     pub fn can_id(&self) -> CanId {
         self.can_id
     }
@@ -168,17 +184,27 @@ impl ReceivedTransfer {
         self.can_id.priority()
     }
 
-    /// The sending node (always `Some` for a message transfer).
+    /// The sending node; `None` for an anonymous transfer.
     pub fn source(&self) -> Option<NodeId> {
         self.can_id.source()
     }
 
-    /// The message data type ID; `None` for other layouts, which are never
-    /// reassembled.
+    /// The node a service transfer was addressed to (this receiver's).
+    pub fn destination(&self) -> Option<NodeId> {
+        self.can_id.destination()
+    }
+
+    /// The port: message type, or service type and direction.
+    pub fn port(&self) -> Port {
+        self.can_id.port()
+    }
+
+    /// The message data type ID (its low two bits for an anonymous
+    /// transfer); `None` for a service transfer.
     pub fn data_type_id(&self) -> Option<u16> {
-        match self.can_id {
-            CanId::Message { data_type_id, .. } => Some(data_type_id),
-            CanId::Anonymous { .. } | CanId::Service { .. } => None,
+        match self.port() {
+            Port::Message(data_type_id) => Some(data_type_id),
+            Port::Request(_) | Port::Response(_) => None,
         }
     }
 
@@ -197,20 +223,38 @@ impl ReceivedTransfer {
             }),
         }
     }
+
+    /// Decodes the payload as the service half `S`, checking the service
+    /// type and direction first.
+    pub fn decode_service<S: ServicePayload>(&self) -> Result<S, DecodeError> {
+        let expected = if S::IS_REQUEST {
+            Port::Request(S::SERVICE_TYPE_ID)
+        } else {
+            Port::Response(S::SERVICE_TYPE_ID)
+        };
+        if self.port() == expected {
+            S::decode(self.payload())
+        } else {
+            Err(DecodeError::WrongService {
+                expected_service: S::SERVICE_TYPE_ID,
+                expected_request: S::IS_REQUEST,
+            })
+        }
+    }
 }
 
-/// A data type the receiver accepts, with its CRC seed precomputed.
+/// A port the receiver accepts, with its CRC seed precomputed.
 #[derive(Clone, Copy, Debug)]
 struct AcceptedType {
-    data_type_id: u16,
+    port: Port,
     base_crc: TransferCrc,
 }
 
 /// Reassembly state of one (source node, data type).
 #[derive(Clone, Copy, Debug)]
 struct RxSlot {
-    /// (source node, data type ID) owning the slot; `None` when free.
-    owner: Option<(NodeId, u16)>,
+    /// (source node, port) owning the slot; `None` when free.
+    owner: Option<(NodeId, Port)>,
     /// Time of the last start frame accepted; `None` until the first one
     /// (libcanard's "not initialised", which forces a restart).
     start_timestamp_us: Option<u64>,
@@ -237,9 +281,9 @@ impl RxSlot {
         payload_len: 0,
     };
 
-    fn claim(&mut self, source: NodeId, data_type_id: u16) {
+    fn claim(&mut self, source: NodeId, port: Port) {
         *self = Self {
-            owner: Some((source, data_type_id)),
+            owner: Some((source, port)),
             ..Self::FREE
         };
     }
@@ -372,10 +416,14 @@ impl RxSlot {
     }
 }
 
-/// Reassembles message transfers of the configured data types from any
-/// number of sources, in a fixed table of [`RX_SLOT_COUNT`] slots.
+/// Reassembles transfers of the configured ports from any number of
+/// sources, in a fixed table of [`RX_SLOT_COUNT`] slots.
 #[derive(Clone, Debug)]
 pub struct Receiver {
+    /// This node's ID: service transfers to it are accepted, to any other
+    /// node refused. `None`: a listener (or an anonymous node) that takes
+    /// broadcasts only.
+    local: Option<NodeId>,
     accepted: [AcceptedType; MAX_RECEIVED_DATA_TYPES],
     accepted_count: usize,
     slots: [RxSlot; RX_SLOT_COUNT],
@@ -395,10 +443,10 @@ impl Receiver {
                 "more data types than MAX_RECEIVED_DATA_TYPES"
             );
         }
-        let mut receiver = Self::empty();
+        let mut receiver = Self::empty(None);
         for &(data_type_id, signature) in data_types {
             // Only a duplicate can be refused here (see above).
-            let _first_signature_kept = receiver.insert(data_type_id, signature);
+            let _first_signature_kept = receiver.insert(Port::Message(data_type_id), signature);
         }
         receiver
     }
@@ -412,17 +460,40 @@ impl Receiver {
                 capacity: MAX_RECEIVED_DATA_TYPES,
             });
         }
-        let mut receiver = Self::empty();
+        let mut receiver = Self::empty(None);
         for &(data_type_id, signature) in data_types {
-            receiver.insert(data_type_id, signature)?;
+            receiver.insert(Port::Message(data_type_id), signature)?;
         }
         Ok(receiver)
     }
 
-    fn empty() -> Self {
+    /// A receiver of node `local` for a list of (port, signature) pairs:
+    /// broadcasts of the listed message types, and the listed requests and
+    /// responses when addressed to `local`.
+    pub fn for_node(local: NodeId, ports: &[(Port, u64)]) -> Result<Self, ReceiverConfigError> {
+        if ports.len() > MAX_RECEIVED_DATA_TYPES {
+            return Err(ReceiverConfigError::TooManyDataTypes {
+                given: ports.len(),
+                capacity: MAX_RECEIVED_DATA_TYPES,
+            });
+        }
+        let mut receiver = Self::empty(Some(local));
+        for &(port, signature) in ports {
+            receiver.insert(port, signature)?;
+        }
+        Ok(receiver)
+    }
+
+    /// The node ID service transfers must be addressed to.
+    pub fn local_node(&self) -> Option<NodeId> {
+        self.local
+    }
+
+    fn empty(local: Option<NodeId>) -> Self {
         Self {
+            local,
             accepted: [AcceptedType {
-                data_type_id: 0,
+                port: Port::Message(0),
                 base_crc: TransferCrc::new(),
             }; MAX_RECEIVED_DATA_TYPES],
             accepted_count: 0,
@@ -434,13 +505,13 @@ impl Receiver {
         self.accepted.get(..self.accepted_count).unwrap_or(&[])
     }
 
-    fn insert(&mut self, data_type_id: u16, signature: u64) -> Result<(), ReceiverConfigError> {
+    fn insert(&mut self, port: Port, signature: u64) -> Result<(), ReceiverConfigError> {
         if self
             .accepted_types()
             .iter()
-            .any(|accepted| accepted.data_type_id == data_type_id)
+            .any(|accepted| accepted.port == port)
         {
-            return Err(ReceiverConfigError::DuplicateDataType { data_type_id });
+            return Err(ReceiverConfigError::DuplicatePort { port });
         }
         let entry = self.accepted.get_mut(self.accepted_count).ok_or(
             ReceiverConfigError::TooManyDataTypes {
@@ -449,7 +520,7 @@ impl Receiver {
             },
         )?;
         *entry = AcceptedType {
-            data_type_id,
+            port,
             base_crc: TransferCrc::for_signature(signature),
         };
         self.accepted_count += 1;
@@ -469,41 +540,54 @@ impl Receiver {
             return Err(RxError::EmptyFrame);
         };
         let can_id = CanId::from_raw(frame.id()).map_err(RxError::InvalidCanId)?;
-        let CanId::Message {
-            data_type_id,
-            source,
-            ..
-        } = can_id
-        else {
-            return Err(RxError::UnsupportedKind);
-        };
+        let port = can_id.port();
+        if let Some(destination) = can_id.destination()
+            && self.local != Some(destination)
+        {
+            return Err(RxError::NotAddressedToUs { destination });
+        }
         let base_crc = self
             .accepted_types()
             .iter()
-            .find(|accepted| accepted.data_type_id == data_type_id)
+            .find(|accepted| accepted.port == port)
             .map(|accepted| accepted.base_crc)
-            .ok_or(RxError::UnexpectedDataType(data_type_id))?;
+            .ok_or(match port {
+                Port::Message(data_type_id) => RxError::UnexpectedDataType(data_type_id),
+                Port::Request(_) | Port::Response(_) => RxError::UnexpectedService(port),
+            })?;
         let tail = TailByte::unpack(tail_byte);
+        let Some(source) = can_id.source() else {
+            // Anonymous: a whole transfer in one frame, or nothing.
+            return if tail.start_of_transfer && tail.end_of_transfer {
+                Ok(Some(ReceivedTransfer::new(
+                    can_id,
+                    tail.transfer_id,
+                    frame_payload,
+                )))
+            } else {
+                Err(RxError::AnonymousMultiFrame)
+            };
+        };
         let slot = if tail.start_of_transfer {
-            self.slot_for_start(source, data_type_id, now_us)?
+            self.slot_for_start(source, port, now_us)?
         } else {
             self.slots
                 .iter_mut()
-                .find(|slot| slot.owner == Some((source, data_type_id)))
+                .find(|slot| slot.owner == Some((source, port)))
                 .ok_or(RxError::MissingStartOfTransfer)?
         };
         slot.accept(can_id, tail, frame_payload, base_crc, now_us)
     }
 
-    /// The slot of (source, data type), else a free one, else one whose
-    /// owner has been silent past the transfer-ID timeout.
+    /// The slot of (source, port), else a free one, else one whose owner
+    /// has been silent past the transfer-ID timeout.
     fn slot_for_start(
         &mut self,
         source: NodeId,
-        data_type_id: u16,
+        port: Port,
         now_us: u64,
     ) -> Result<&mut RxSlot, RxError> {
-        let owner = Some((source, data_type_id));
+        let owner = Some((source, port));
         if let Some(index) = self.slots.iter().position(|slot| slot.owner == owner) {
             return self.slots.get_mut(index).ok_or(RxError::SlotTableFull {
                 capacity: RX_SLOT_COUNT,
@@ -520,7 +604,7 @@ impl Receiver {
                 .ok_or(RxError::SlotTableFull {
                     capacity: RX_SLOT_COUNT,
                 })?;
-        slot.claim(source, data_type_id);
+        slot.claim(source, port);
         Ok(slot)
     }
 }

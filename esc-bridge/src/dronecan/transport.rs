@@ -13,11 +13,12 @@
 use super::EncodeError;
 use super::crc::TransferCrc;
 use super::frame::{CAN_MAX_DATA_BYTES, CanFrame};
-use super::ids::{CanId, NodeId, Priority, TailByte, TransferId, TransferKind};
-use super::messages::Message;
+use super::ids::{CanId, NodeId, Port, Priority, TailByte, TransferId, TransferKind};
+use super::messages::{Message, ServicePayload};
 
-/// Frames a [`TransferFrames`] holds: a 20-ESC RawCommand needs 6.
-pub const MAX_TRANSFER_FRAMES: usize = 8;
+/// Frames a [`TransferFrames`] holds: a 20-ESC RawCommand needs 6, the
+/// largest GetNodeInfo response (377 bytes) 55.
+pub const MAX_TRANSFER_FRAMES: usize = 56;
 
 /// Payload bytes of one frame (the eighth byte is the tail).
 const FRAME_PAYLOAD_BYTES: usize = CAN_MAX_DATA_BYTES - 1;
@@ -26,15 +27,16 @@ const FRAME_PAYLOAD_BYTES: usize = CAN_MAX_DATA_BYTES - 1;
 pub(super) const CRC_BYTES: usize = 2;
 
 /// Largest payload segmented or reassembled: what [`MAX_TRANSFER_FRAMES`]
-/// frames carry after the CRC. Covers every type in this codec (the largest
-/// is RawCommand, 35 bytes) and RPMCommand (45).
+/// frames carry after the CRC (390 bytes). Covers every type in this codec,
+/// the largest being `uavcan.protocol.GetNodeInfo`'s response (377).
 pub const MAX_TRANSFER_PAYLOAD_BYTES: usize = MAX_TRANSFER_FRAMES * FRAME_PAYLOAD_BYTES - CRC_BYTES;
 
 /// Transfer-ID timeout of the receiver (spec and libcanard: 2 s).
 pub const TRANSFER_ID_TIMEOUT_US: u64 = 2_000_000;
 
-/// Data types a [`Transmitter`] keeps transfer-ID counters for.
-pub const TRANSMITTER_CAPACITY: usize = 16;
+/// Transfer-ID counters a [`Transmitter`] keeps: one per message type
+/// broadcast and one per (service, destination node) requested.
+pub const TRANSMITTER_CAPACITY: usize = 64;
 
 /// Reassembly slots of a [`Receiver`], one per (source node, data type).
 pub const RX_SLOT_COUNT: usize = 32;
@@ -184,23 +186,98 @@ pub fn encode_transfer<M: Message>(
     segment_transfer(can_id, M::SIGNATURE, transfer_id, payload)
 }
 
-/// Broadcasts messages from one node, with one transfer-ID counter per
-/// data type (the transfer descriptor of a broadcast is its data type and
-/// source).
+/// Serialises a service request or response into the frames of one
+/// transfer from `source` to `destination`.
+pub fn encode_service<S: ServicePayload>(
+    payload_value: &S,
+    priority: Priority,
+    source: NodeId,
+    destination: NodeId,
+    transfer_id: TransferId,
+) -> Result<TransferFrames, EncodeError> {
+    const {
+        assert!(
+            S::MAX_PAYLOAD_BYTES <= MAX_TRANSFER_PAYLOAD_BYTES,
+            "service type too large for MAX_TRANSFER_PAYLOAD_BYTES"
+        );
+    }
+    let mut payload = [0u8; MAX_TRANSFER_PAYLOAD_BYTES];
+    let len = payload_value.encode(&mut payload)?;
+    let payload = payload.get(..len).ok_or(EncodeError::BufferTooSmall {
+        needed: len,
+        available: MAX_TRANSFER_PAYLOAD_BYTES,
+    })?;
+    let can_id = CanId::Service {
+        priority,
+        service_type_id: S::SERVICE_TYPE_ID,
+        request: S::IS_REQUEST,
+        destination,
+        source,
+    };
+    segment_transfer(can_id, S::SIGNATURE, transfer_id, payload)
+}
+
+/// Serialises `message` as an anonymous broadcast (a node without a node
+/// ID): one frame, a data type ID below 4, and libcanard's discriminator,
+/// the payload's CRC-16 (bits 14..1), so two nodes asking at once with
+/// different payloads get different CAN IDs. Anonymous transfers carry no
+/// transfer-ID state; `transfer_id` is the caller's.
+pub fn encode_anonymous<M: Message>(
+    message: &M,
+    priority: Priority,
+    transfer_id: TransferId,
+) -> Result<TransferFrames, EncodeError> {
+    if M::DATA_TYPE_ID > u16::from(CanId::ANONYMOUS_DTID_MASK) {
+        return Err(EncodeError::OutOfRange {
+            what: "anonymous data type ID",
+            value: u32::from(M::DATA_TYPE_ID),
+            allowed: "0..=3",
+        });
+    }
+    let mut payload = [0u8; MAX_TRANSFER_PAYLOAD_BYTES];
+    let len = message.encode(&mut payload)?;
+    let payload = payload.get(..len).unwrap_or(&[]);
+    let mut crc = TransferCrc::new();
+    crc.add(payload);
+    let can_id = CanId::Anonymous {
+        priority,
+        discriminator: (crc.value() & 0x7FFE) >> 1,
+        data_type_id_low: M::DATA_TYPE_ID as u8,
+    };
+    segment_transfer(can_id, M::SIGNATURE, transfer_id, payload)
+}
+
+/// What a transfer-ID counter counts: the transfer descriptor without the
+/// source (which is the transmitter's own node).
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+struct Descriptor {
+    port: Port,
+    /// The destination of a request; `None` for a broadcast.
+    destination: Option<NodeId>,
+}
+
+/// Sends transfers from one node, with one transfer-ID counter per
+/// descriptor: per data type for broadcasts, per (service type,
+/// destination) for requests. A response carries its request's transfer
+/// ID and needs no counter.
 #[derive(Clone, Debug)]
 pub struct Transmitter {
     source: NodeId,
-    /// (data type ID, next transfer ID), first `counter_count` entries used.
-    counters: [(u16, TransferId); TRANSMITTER_CAPACITY],
+    /// (descriptor, next transfer ID), first `counter_count` entries used.
+    counters: [(Descriptor, TransferId); TRANSMITTER_CAPACITY],
     counter_count: usize,
 }
 
 impl Transmitter {
     /// A transmitter for node `source`; every data type starts at transfer ID 0.
     pub fn new(source: NodeId) -> Self {
+        let unused = Descriptor {
+            port: Port::Message(0),
+            destination: None,
+        };
         Self {
             source,
-            counters: [(0, TransferId::ZERO); TRANSMITTER_CAPACITY],
+            counters: [(unused, TransferId::ZERO); TRANSMITTER_CAPACITY],
             counter_count: 0,
         }
     }
@@ -212,9 +289,25 @@ impl Transmitter {
 
     /// The transfer ID the next broadcast of `data_type_id` will carry.
     pub fn next_transfer_id(&self, data_type_id: u16) -> TransferId {
+        self.next_id_of(Descriptor {
+            port: Port::Message(data_type_id),
+            destination: None,
+        })
+    }
+
+    /// The transfer ID the next request of service `service_type_id` to
+    /// `destination` will carry.
+    pub fn next_request_id(&self, service_type_id: u8, destination: NodeId) -> TransferId {
+        self.next_id_of(Descriptor {
+            port: Port::Request(service_type_id),
+            destination: Some(destination),
+        })
+    }
+
+    fn next_id_of(&self, descriptor: Descriptor) -> TransferId {
         self.used_counters()
             .iter()
-            .find(|(id, _)| *id == data_type_id)
+            .find(|(used, _)| *used == descriptor)
             .map_or(TransferId::ZERO, |&(_, tid)| tid)
     }
 
@@ -226,21 +319,58 @@ impl Transmitter {
         priority: Priority,
     ) -> Result<TransferFrames, EncodeError> {
         let source = self.source;
-        let counter = self.counter_for(M::DATA_TYPE_ID)?;
+        let counter = self.counter_for(Descriptor {
+            port: Port::Message(M::DATA_TYPE_ID),
+            destination: None,
+        })?;
         let frames = encode_transfer(message, priority, source, *counter)?;
         *counter = counter.next();
         Ok(frames)
     }
 
-    fn used_counters(&self) -> &[(u16, TransferId)] {
+    /// Encodes `request` to `destination` as the next request of its
+    /// service there; returns its transfer ID (the response carries it) and
+    /// the frames. The counter advances only when the frames were produced.
+    pub fn request<S: ServicePayload>(
+        &mut self,
+        destination: NodeId,
+        request: &S,
+        priority: Priority,
+    ) -> Result<(TransferId, TransferFrames), EncodeError> {
+        const { assert!(S::IS_REQUEST, "request() takes the request half") };
+        let source = self.source;
+        let counter = self.counter_for(Descriptor {
+            port: Port::Request(S::SERVICE_TYPE_ID),
+            destination: Some(destination),
+        })?;
+        let transfer_id = *counter;
+        let frames = encode_service(request, priority, source, destination, transfer_id)?;
+        *counter = counter.next();
+        Ok((transfer_id, frames))
+    }
+
+    /// Encodes `response` to the request `destination` sent with
+    /// `transfer_id` and `priority` (a response mirrors both).
+    pub fn respond<S: ServicePayload>(
+        &self,
+        destination: NodeId,
+        transfer_id: TransferId,
+        response: &S,
+        priority: Priority,
+    ) -> Result<TransferFrames, EncodeError> {
+        const { assert!(!S::IS_REQUEST, "respond() takes the response half") };
+        encode_service(response, priority, self.source, destination, transfer_id)
+    }
+
+    fn used_counters(&self) -> &[(Descriptor, TransferId)] {
         self.counters.get(..self.counter_count).unwrap_or(&[])
     }
 
-    fn counter_for(&mut self, data_type_id: u16) -> Result<&mut TransferId, EncodeError> {
+    fn counter_for(&mut self, descriptor: Descriptor) -> Result<&mut TransferId, EncodeError> {
         let existing = self
             .used_counters()
             .iter()
-            .position(|(id, _)| *id == data_type_id);
+            .position(|(used, _)| *used == descriptor);
         let index = match existing {
             Some(index) => index,
             None => {
@@ -251,7 +381,7 @@ impl Transmitter {
                         .ok_or(EncodeError::TransferIdTableFull {
                             capacity: TRANSMITTER_CAPACITY,
                         })?;
-                *entry = (data_type_id, TransferId::ZERO);
+                *entry = (descriptor, TransferId::ZERO);
                 self.counter_count += 1;
                 index
             }
@@ -398,7 +528,7 @@ mod tests {
             source: node(1),
         };
         for len in 0..=MAX_TRANSFER_PAYLOAD_BYTES {
-            let payload: Vec<u8> = (0..len as u8).collect();
+            let payload: Vec<u8> = (0..len).map(|byte| byte as u8).collect();
             let frames = segment_transfer(can_id, 42, tid(31), &payload).unwrap();
             let expected = if len <= 7 { 1 } else { (len + 2).div_ceil(7) };
             assert_eq!(frames.len(), expected, "payload {len}");
@@ -483,18 +613,45 @@ mod tests {
                 Ok(Self)
             }
         }
+        struct Ping;
+        impl ServicePayload for Ping {
+            const SERVICE_TYPE_ID: u8 = 9;
+            const SIGNATURE: u64 = 0;
+            const IS_REQUEST: bool = true;
+            const MAX_PAYLOAD_BYTES: usize = 0;
+            fn encode(&self, _out: &mut [u8]) -> Result<usize, EncodeError> {
+                Ok(0)
+            }
+            fn decode(_payload: &[u8]) -> Result<Self, DecodeError> {
+                Ok(Self)
+            }
+        }
         let mut transmitter = Transmitter::new(node(1));
         macro_rules! send_all {
             ($($id:literal)*) => { $( transmitter.broadcast(&Numbered::<$id>, priority(1)).unwrap(); )* };
         }
         send_all!(0 1 2 3 4 5 6 7 8 9 10 11 12 13 14 15);
+        // One counter per destination of a request.
+        for destination in 1..=(TRANSMITTER_CAPACITY - 16) as u8 {
+            transmitter
+                .request(node(destination), &Ping, priority(1))
+                .unwrap();
+        }
         assert_eq!(
             transmitter.broadcast(&Numbered::<16>, priority(1)),
-            Err(EncodeError::TransferIdTableFull { capacity: 16 })
+            Err(EncodeError::TransferIdTableFull { capacity: 64 })
         );
-        // Known types still work.
+        assert_eq!(
+            transmitter.request(node(100), &Ping, priority(1)).err(),
+            Some(EncodeError::TransferIdTableFull { capacity: 64 })
+        );
+        // Known descriptors still work.
         assert!(transmitter.broadcast(&Numbered::<3>, priority(1)).is_ok());
         assert_eq!(transmitter.next_transfer_id(3), tid(2));
+        let (sent, _) = transmitter.request(node(7), &Ping, priority(1)).unwrap();
+        assert_eq!(sent, tid(1));
+        assert_eq!(transmitter.next_request_id(9, node(7)), tid(2));
+        assert_eq!(transmitter.next_request_id(9, node(8)), tid(1));
 
         let invalid = NodeStatus {
             uptime_s: 0,
@@ -627,14 +784,18 @@ mod tests {
                 destination_node: 10
             }))
         );
-        // GetNodeInfo request to node 10 from node 5.
+        // GetNodeInfo request to node 10 from node 5: this receiver has
+        // no node ID, so no service transfer is for it.
         assert_eq!(
             receiver.accept(&frame(0x1E01_8A85, &[0xC0]), 0),
-            Err(RxError::UnsupportedKind)
+            Err(RxError::NotAddressedToUs {
+                destination: node(10)
+            })
         );
+        // An anonymous Allocation request (data type 1), not configured.
         assert_eq!(
             receiver.accept(&frame(0x1E00_0100, &[0xC0]), 0),
-            Err(RxError::UnsupportedKind)
+            Err(RxError::UnexpectedDataType(1))
         );
         assert_eq!(
             receiver.accept(&frame(0x1E04_0705, &[0xC0]), 0),
@@ -844,7 +1005,9 @@ mod tests {
     fn receiver_configuration_errors() {
         assert_eq!(
             Receiver::try_new(&[(1, 1), (2, 2), (1, 3)]).err(),
-            Some(ReceiverConfigError::DuplicateDataType { data_type_id: 1 })
+            Some(ReceiverConfigError::DuplicatePort {
+                port: Port::Message(1)
+            })
         );
         let many: Vec<(u16, u64)> = (0..17).map(|id| (id, 0)).collect();
         assert_eq!(
