@@ -420,9 +420,7 @@ impl CanEscBridge {
                     RxError::UnexpectedDataType(_)
                     | RxError::UnexpectedService(_)
                     | RxError::NotAddressedToUs { .. }
-                    | RxError::AnonymousMultiFrame => {
-                        &mut self.stats.unexpected_frames
-                    }
+                    | RxError::AnonymousMultiFrame => &mut self.stats.unexpected_frames,
                     // Well-formed frames whose neighbours are missing: lost
                     // frames, a duplicate, or joining mid-transfer.
                     RxError::MissingStartOfTransfer

@@ -45,7 +45,10 @@ fn receiver() -> Receiver {
     Receiver::for_node(
         NodeId::new(LOCAL).expect("node id"),
         &[
-            (Port::Message(Allocation::DATA_TYPE_ID), Allocation::SIGNATURE),
+            (
+                Port::Message(Allocation::DATA_TYPE_ID),
+                Allocation::SIGNATURE,
+            ),
             (Port::Request(1), GetNodeInfoRequest::SIGNATURE),
             (Port::Response(1), GetNodeInfoResponse::SIGNATURE),
             (Port::Request(11), GetSetRequest::SIGNATURE),
@@ -221,7 +224,9 @@ impl Sample {
     /// half of the allocation messages.
     fn random(rng: &mut SplitMix64, index: usize) -> (Self, bool) {
         fn bytes(rng: &mut SplitMix64, most: u64) -> Vec<u8> {
-            (0..rng.below(most + 1)).map(|_| rng.next_u64() as u8).collect()
+            (0..rng.below(most + 1))
+                .map(|_| rng.next_u64() as u8)
+                .collect()
         }
         let value = |rng: &mut SplitMix64| match rng.below(5) {
             0 => ParamValue::Empty,
@@ -340,7 +345,10 @@ fn uint(line: &Value, key: &str) -> u64 {
 #[test]
 fn rust_reassembles_and_reproduces_what_pydronecan_encodes() {
     const TRANSFERS: usize = 700;
-    let lines = support::run_script("pydronecan_services.py", &["encode", &TRANSFERS.to_string(), "20261218"]);
+    let lines = support::run_script(
+        "pydronecan_services.py",
+        &["encode", &TRANSFERS.to_string(), "20261218"],
+    );
     assert_eq!(lines.len(), TRANSFERS);
     let mut receiver = receiver();
     let (mut anonymous, mut longest) = (0, 0);
@@ -349,7 +357,11 @@ fn rust_reassembles_and_reproduces_what_pydronecan_encodes() {
             .as_array()
             .expect("frames")
             .iter()
-            .map(|text| parse_candump_line(text.as_str().expect("text")).expect("candump").2)
+            .map(|text| {
+                parse_candump_line(text.as_str().expect("text"))
+                    .expect("candump")
+                    .2
+            })
             .collect();
         longest = longest.max(frames.len());
         let now_us = index as u64 * 3_000_000;
@@ -363,7 +375,11 @@ fn rust_reassembles_and_reproduces_what_pydronecan_encodes() {
             .expect("the last frame completes the transfer");
         let sample = Sample::decode(&transfer);
         assert_eq!(sample.kind(), line["kind"], "transfer {index}");
-        assert_eq!(sample.fields_json(), line["fields"], "transfer {index} fields");
+        assert_eq!(
+            sample.fields_json(),
+            line["fields"],
+            "transfer {index} fields"
+        );
         let source = NodeId::new(uint(line, "source") as u8).ok();
         anonymous += usize::from(source.is_none());
         assert_eq!(transfer.source(), source, "transfer {index}");
@@ -373,7 +389,14 @@ fn rust_reassembles_and_reproduces_what_pydronecan_encodes() {
             .as_array()
             .expect("frames")
             .iter()
-            .map(|text| text.as_str().expect("text").split(' ').nth(2).expect("frame").to_owned())
+            .map(|text| {
+                text.as_str()
+                    .expect("text")
+                    .split(' ')
+                    .nth(2)
+                    .expect("frame")
+                    .to_owned()
+            })
             .collect();
         assert_eq!(
             candump_frames(&sample.encode(priority, source, transfer_id)),
@@ -381,7 +404,10 @@ fn rust_reassembles_and_reproduces_what_pydronecan_encodes() {
             "transfer {index}: Rust frames vs pydronecan's\n{line}"
         );
     }
-    assert!(anonymous > TRANSFERS / 20, "{anonymous} anonymous transfers");
+    assert!(
+        anonymous > TRANSFERS / 20,
+        "{anonymous} anonymous transfers"
+    );
     // The largest GetNodeInfo responses span most of the frame buffer.
     assert!(longest > 40, "longest transfer: {longest} frames");
 }

@@ -437,7 +437,10 @@ impl Message for ArmingStatus {
 /// tools print for them: the workspace's one DroneCAN data type ID table,
 /// built from each type's [`Message::DATA_TYPE_ID`].
 const DATA_TYPE_NAMES: [(u16, &str); 6] = [
-    (super::protocol::Allocation::DATA_TYPE_ID, "dynamic_node_id.Allocation"),
+    (
+        super::protocol::Allocation::DATA_TYPE_ID,
+        "dynamic_node_id.Allocation",
+    ),
     (RawCommand::DATA_TYPE_ID, "esc.RawCommand"),
     (EscStatus::DATA_TYPE_ID, "esc.Status"),
     (NodeStatus::DATA_TYPE_ID, "NodeStatus"),

@@ -39,6 +39,7 @@ mod float16;
 mod frame;
 mod ids;
 mod messages;
+pub mod node;
 mod param;
 mod protocol;
 mod reassembly;

@@ -1,0 +1,17 @@
+//! Node services on top of the codec, sans-IO like it (transfers and time
+//! in, messages out): dynamic node ID allocation, both sides
+//! ([`allocator`], [`allocatee`]) and its table ([`table`]).
+
+pub mod allocatee;
+pub mod allocator;
+pub mod table;
+
+pub use allocatee::Allocatee;
+pub use allocator::{
+    Allocator, AllocatorConfig, AllocatorEvent, AllocatorOutput, DEFAULT_DISCOVERY_US,
+    MAX_ALLOCATED_NODE_ID,
+};
+pub use table::{AllocationTable, HexId, TableError};
+
+#[cfg(test)]
+mod tests;
