@@ -26,8 +26,10 @@
 //! modelled and are reported as NaN, which DroneCAN defines as "unknown".
 
 use crate::dronecan::{
-    ArmingStatus, CanFrame, EscStatus, Message, NodeHealth, NodeId, NodeMode, NodeStatus, Priority,
-    RawCommand, Receiver, SafetyState, Transmitter,
+    ArmingStatus, BoundedBytes, CanFrame, CanId, EscStatus, GetNodeInfoRequest,
+    GetNodeInfoResponse, HardwareVersion, Message, NodeHealth, NodeId, NodeMode, NodeStatus, Port,
+    Priority, RawCommand, Receiver, SafetyState, ServicePayload, SoftwareVersion, Transmitter,
+    UniqueId,
 };
 use crate::link::Received;
 use crate::sim::{Motor, MotorParams, RAW_COMMAND_MAX, speed_to_rpm};
@@ -38,6 +40,19 @@ pub const STATUS_PRIORITY: u8 = 24;
 pub const NODE_STATUS_PRIORITY: u8 = 30;
 /// NodeStatus period, ticks (1 Hz).
 pub const NODE_STATUS_PERIOD_TICKS: u64 = 1000;
+
+/// The name emulated ESCs give in GetNodeInfo.
+pub const EMULATED_NODE_NAME: &[u8] = b"org.quadrig.esc-sim";
+
+/// The unique ID of the emulated ESC with node ID `node_id`: fixed per node
+/// ID, so a census and an allocation table see the same node every run.
+pub fn emulated_unique_id(node_id: u8) -> UniqueId {
+    let mut id = *b"quadrig-esc-sim\0";
+    if let Some(last) = id.last_mut() {
+        *last = node_id;
+    }
+    id
+}
 
 /// Configuration of the emulated ESCs.
 #[derive(Clone, Debug)]
@@ -88,7 +103,11 @@ pub enum EmulatorConfigError {
 
 struct EmulatedEsc {
     esc_index: u8,
+    node: NodeId,
+    unique_id: UniqueId,
     transmitter: Transmitter,
+    /// Service requests addressed to this node.
+    services: Receiver,
     motor: Motor,
     /// Mean rotor speed over the last step, rad/s.
     mean_speed_rad_s: f64,
@@ -178,7 +197,20 @@ impl EscEmulator {
             let motor = Motor::new(config.motor, config.initial_speed_rad_s, config.dt_s);
             escs.push(EmulatedEsc {
                 esc_index: index as u8,
+                node,
+                unique_id: emulated_unique_id(node.get()),
                 transmitter: Transmitter::new(node),
+                services: Receiver::for_node(
+                    node,
+                    &[(
+                        Port::Request(GetNodeInfoRequest::SERVICE_TYPE_ID),
+                        GetNodeInfoRequest::SIGNATURE,
+                    )],
+                )
+                .map_err(|_| EmulatorConfigError::NodeIds {
+                    first: config.first_node_id,
+                    last,
+                })?,
                 mean_speed_rad_s: config.initial_speed_rad_s,
                 motor,
                 raw: 0,
@@ -338,20 +370,9 @@ impl EscEmulator {
         out: &mut impl FnMut(&CanFrame),
     ) -> Result<(), crate::dronecan::EncodeError> {
         let uptime_s = (self.motor_ticks / NODE_STATUS_PERIOD_TICKS) as u32;
-        let health = if self.timed_out {
-            NodeHealth::Warning
-        } else {
-            NodeHealth::Ok
-        };
+        let status = self.node_status(uptime_s);
         let priority = Priority::new(NODE_STATUS_PRIORITY)?;
         for esc in &mut self.escs {
-            let status = NodeStatus {
-                uptime_s,
-                health,
-                mode: NodeMode::Operational,
-                sub_mode: 0,
-                vendor_specific_status_code: 0,
-            };
             for frame in esc.transmitter.broadcast(&status, priority)?.as_slice() {
                 out(frame);
             }
@@ -399,6 +420,68 @@ impl EscEmulator {
             self.push_node_status(out)?;
         }
         Ok(())
+    }
+
+    /// Every emulated node's NodeStatus: a warning while timed out.
+    fn node_status(&self, uptime_s: u32) -> NodeStatus {
+        NodeStatus {
+            uptime_s,
+            health: if self.timed_out {
+                NodeHealth::Warning
+            } else {
+                NodeHealth::Ok
+            },
+            mode: NodeMode::Operational,
+            sub_mode: 0,
+            vendor_specific_status_code: 0,
+        }
+    }
+
+    /// Answers a service request addressed to one of the emulated nodes
+    /// (GetNodeInfo), sending the response through `out`. Returns false
+    /// for any other frame, which is for [`Self::accept`].
+    pub fn serve(
+        &mut self,
+        frame: &CanFrame,
+        now_us: u64,
+        out: &mut impl FnMut(&CanFrame),
+    ) -> Result<bool, crate::dronecan::EncodeError> {
+        let Ok(can_id) = CanId::from_raw(frame.id()) else {
+            return Ok(false);
+        };
+        let Some(destination) = can_id.destination() else {
+            return Ok(false);
+        };
+        let uptime_s = (self.motor_ticks / NODE_STATUS_PERIOD_TICKS) as u32;
+        let status = self.node_status(uptime_s);
+        let Some(esc) = self.escs.iter_mut().find(|esc| esc.node == destination) else {
+            return Ok(true);
+        };
+        let Ok(Some(request)) = esc.services.accept(frame, now_us) else {
+            return Ok(true);
+        };
+        let (Some(source), Ok(name)) = (request.source(), BoundedBytes::new(EMULATED_NODE_NAME))
+        else {
+            return Ok(true);
+        };
+        let info = GetNodeInfoResponse {
+            status,
+            software_version: SoftwareVersion::default(),
+            hardware_version: HardwareVersion {
+                major: 0,
+                minor: 0,
+                unique_id: esc.unique_id,
+                certificate_of_authenticity: BoundedBytes::EMPTY,
+            },
+            name,
+        };
+        let frames =
+            esc.transmitter
+                .respond(source, request.transfer_id(), &info, request.priority())?;
+        for frame in frames.as_slice() {
+            out(frame);
+        }
+        Ok(true)
     }
 
     /// Zeroes the outputs when the last command is older than the timeout.

@@ -10,12 +10,15 @@
 //! - [`bridge`]: the CAN bridge core (motor commands → RawCommand,
 //!   esc.Status → [`rig_msgs::EscFeedback`]).
 //! - [`emulator`]: `esc-sim`'s core, N emulated DroneCAN ESC nodes.
+//! - [`bus_node`]: our node on a bus for the bench tools (NodeStatus,
+//!   GetNodeInfo, the allocation server) around the node services.
 //! - [`busload`]: bit times per frame and bus load of a frame log.
 //! - [`setup`]: the resolved configuration the `esc-bridge` process gets.
 
 #![warn(missing_docs)]
 
 pub mod bridge;
+pub mod bus_node;
 pub mod busload;
 pub mod dronecan;
 pub mod emulator;

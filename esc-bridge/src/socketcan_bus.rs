@@ -267,3 +267,54 @@ impl CanBus for SocketCanBus {
         self.rx_overflow_frames
     }
 }
+
+/// What the kernel reports about a CAN interface (netlink).
+#[derive(Clone, Debug, PartialEq, Eq, serde::Serialize)]
+pub struct InterfaceState {
+    /// The interface is up.
+    pub up: bool,
+    /// Controller state: `error-active`, `error-warning`, `error-passive`,
+    /// `bus-off`, `stopped` or `sleeping`; none for a virtual interface
+    /// (vcan reports none).
+    pub state: Option<&'static str>,
+    /// Nominal bit rate, bit/s; none for a virtual interface.
+    pub bitrate: Option<u32>,
+    /// Automatic restart after bus-off, ms; 0 means off (a bus-off
+    /// controller then stays off until someone restarts it).
+    pub restart_ms: Option<u32>,
+    /// Transmit and receive error counters, when the driver reports them.
+    pub error_counters: Option<(u16, u16)>,
+}
+
+/// Reads `interface`'s state from the kernel.
+pub fn interface_state(interface: &str) -> Result<InterfaceState, LinkError> {
+    let failed = |what: &'static str, error: String| LinkError::Io {
+        interface: interface.to_string(),
+        what,
+        source: std::io::Error::other(error),
+    };
+    let details = socketcan::CanInterface::open(interface)
+        .map_err(|error| failed("no such interface", error.to_string()))?
+        .details()
+        .map_err(|error| failed("cannot read its state over netlink", error.to_string()))?;
+    let can = details.can;
+    Ok(InterfaceState {
+        up: details.is_up,
+        state: can.state.map(|state| match state {
+            socketcan::nl::CanState::ErrorActive => "error-active",
+            socketcan::nl::CanState::ErrorWarning => "error-warning",
+            socketcan::nl::CanState::ErrorPassive => "error-passive",
+            socketcan::nl::CanState::BusOff => "bus-off",
+            socketcan::nl::CanState::Stopped => "stopped",
+            socketcan::nl::CanState::Sleeping => "sleeping",
+        }),
+        bitrate: can
+            .bit_timing
+            .map(|timing| timing.bitrate)
+            .filter(|&bitrate| bitrate > 0),
+        restart_ms: can.restart_ms,
+        error_counters: can
+            .berr_counter
+            .map(|counter| (counter.txerr, counter.rxerr)),
+    })
+}

@@ -415,7 +415,7 @@ fn rust_reassembles_and_reproduces_what_pydronecan_encodes() {
 #[test]
 fn pydronecan_decodes_what_rust_encodes() {
     const TRANSFERS: usize = 700;
-    let mut rng = SplitMix64(0x5EED_0F_D0CA);
+    let mut rng = SplitMix64(0x005E_ED0F_D0CA);
     let mut log = String::new();
     let mut expected = Vec::new();
     for index in 0..TRANSFERS {

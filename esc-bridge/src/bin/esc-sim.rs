@@ -231,7 +231,9 @@ fn run(
             // the motors stay on wall time.
             pacer.wait_until_release(next_step_tick)?;
             while let Some(received) = bus.receive(Duration::ZERO).map_err(receive_error)? {
-                emulator.accept(&received, wall_tick(), now_us());
+                if !answer_service(bus, emulator, &received, now_us())? {
+                    emulator.accept(&received, wall_tick(), now_us());
+                }
             }
             let now_tick = wall_tick();
             while next_step_tick <= now_tick {
@@ -245,6 +247,7 @@ fn run(
                 .receive(Duration::from_millis(5))
                 .map_err(receive_error)?
             {
+                Some(received) if answer_service(bus, emulator, &received, now_us())? => {}
                 Some(received) => {
                     if emulator.accept(&received, wall_tick(), now_us()) == Event::Command {
                         emulator.answer_command(&mut sender(bus))?;
@@ -269,6 +272,22 @@ fn run(
         }
     }
     Ok(())
+}
+
+/// Answers a service request to an emulated node (GetNodeInfo); false
+/// for every other frame.
+fn answer_service(
+    bus: &mut dyn CanBus,
+    emulator: &mut EscEmulator,
+    received: &esc_bridge::link::Received,
+    now_us: u64,
+) -> Result<bool, ServeError> {
+    match received {
+        esc_bridge::link::Received::Frame(frame) => {
+            Ok(emulator.serve(frame, now_us, &mut sender(bus))?)
+        }
+        esc_bridge::link::Received::Foreign(_) => Ok(false),
+    }
 }
 
 fn receive_error(error: LinkError) -> ServeError {

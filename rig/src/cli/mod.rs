@@ -10,6 +10,7 @@ use clap::{Parser, Subcommand};
 
 use crate::command::bench::BenchArgs;
 use crate::command::can_load::CanLoadArgs;
+use crate::command::can_scan::CanScanArgs;
 use crate::command::compare::CompareArgs;
 use crate::command::esc_sim::EscSimArgs;
 use crate::command::report::ReportArgs;
@@ -51,6 +52,10 @@ pub enum Command {
     /// Bus load of a `candump -L` log (e.g. from `esc-bridge --can-log`) on a
     /// classic CAN bus, per data type, with exact and worst-case bit stuffing.
     CanLoad(CanLoadArgs),
+    /// Census of a CAN bus: every node (ID, name, unique ID, health, ESC
+    /// indices and rates), the interface's state, other command senders and
+    /// allocators; answers allocation requests meanwhile.
+    CanScan(CanScanArgs),
     /// Emulated DroneCAN ESCs on a CAN interface, on their own (what
     /// `rig run --can` starts beside the rig): becomes `esc-sim`.
     EscSim(EscSimArgs),

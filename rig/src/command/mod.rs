@@ -4,6 +4,7 @@
 
 pub mod bench;
 pub mod can_load;
+pub mod can_scan;
 pub mod compare;
 pub mod esc_sim;
 pub mod report;

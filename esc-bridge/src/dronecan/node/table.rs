@@ -224,7 +224,7 @@ mod tests {
             "0 5",
             &format!("{id} 0"),
             &format!("{id} 128"),
-            &format!("{id}"),
+            id,
             &format!("{id} 5 6"),
         ] {
             assert!(
