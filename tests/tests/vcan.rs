@@ -33,6 +33,9 @@ fn serial() -> std::sync::MutexGuard<'static, ()> {
         .unwrap_or_else(std::sync::PoisonError::into_inner)
 }
 
+#[path = "vcan/node_services.rs"]
+mod node_services;
+
 fn interface() -> String {
     std::env::var("QUADRIG_CAN_IFACE").unwrap_or_else(|_| "vcan0".to_string())
 }

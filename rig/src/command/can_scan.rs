@@ -107,6 +107,18 @@ pub fn execute(args: CanScanArgs) -> Result<(), Failure> {
         name: BoundedBytes::new(b"org.quadrig.can-scan").map_err(Failure::input)?,
         software_version: software_version(),
     };
+    match node_allocator_path(&allocator) {
+        Some(path) => eprintln!(
+            "can-scan: listening on {} as node {node_id} for {} s, allocator on (table {})",
+            args.interface,
+            args.duration_s,
+            path.display()
+        ),
+        None => eprintln!(
+            "can-scan: listening on {} as node {node_id} for {} s, allocator off",
+            args.interface, args.duration_s
+        ),
+    }
     let started = Instant::now();
     let clock = move || started.elapsed().as_micros() as u64;
     let mut node = BusNode::new(bus, clock, own, allocator).map_err(|e| failed(e.into()))?;
@@ -184,6 +196,10 @@ pub fn execute(args: CanScanArgs) -> Result<(), Failure> {
         print_report(&report);
     }
     Ok(())
+}
+
+fn node_allocator_path(setup: &Option<AllocatorSetup>) -> Option<&std::path::Path> {
+    setup.as_ref().map(|setup| setup.path.as_path())
 }
 
 fn software_version() -> SoftwareVersion {
