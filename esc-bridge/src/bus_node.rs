@@ -51,10 +51,6 @@ pub enum BusNodeError {
     /// A message could not be encoded (a value out of its field's range).
     #[error("cannot encode a transfer: {0}")]
     Encode(#[from] EncodeError),
-    /// The receiver could not be configured (a programming error: the
-    /// port list is fixed).
-    #[error("cannot listen to the bench ports: {0}")]
-    Ports(#[from] crate::dronecan::ReceiverConfigError),
     /// The allocation table could not be saved.
     #[error("cannot save the allocation table {path}: {source}")]
     SaveTable {
@@ -140,6 +136,37 @@ pub fn machine_unique_id(role: &str) -> UniqueId {
     id
 }
 
+/// Why a service call got no answer.
+#[derive(Debug, thiserror::Error)]
+pub enum CallError {
+    /// The bus or our node failed.
+    #[error(transparent)]
+    Node(#[from] BusNodeError),
+    /// No answer in time, after every attempt.
+    #[error("node {node} did not answer {service} ({attempts} attempts, {timeout_ms} ms each)")]
+    NoAnswer {
+        /// The node asked.
+        node: NodeId,
+        /// The service, e.g. `param.GetSet`.
+        service: &'static str,
+        /// Requests sent.
+        attempts: u8,
+        /// Wait for each, ms.
+        timeout_ms: u64,
+    },
+    /// An answer that does not decode.
+    #[error("node {node} answered {service} with a malformed response: {source}")]
+    Malformed {
+        /// The node asked.
+        node: NodeId,
+        /// The service.
+        service: &'static str,
+        /// Why it does not decode.
+        #[source]
+        source: crate::dronecan::DecodeError,
+    },
+}
+
 /// What happened on the bus that the caller should tell the user.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub enum BusEvent {
@@ -206,14 +233,9 @@ fn listened_ports() -> [(Port, u64); 10] {
 impl<B: CanBus, C: FnMut() -> u64> BusNode<B, C> {
     /// Our node `own` on `bus`, with the allocation server when `allocator`
     /// is given; `clock` is a monotonic time in µs.
-    pub fn new(
-        bus: B,
-        mut clock: C,
-        own: OwnNode,
-        allocator: Option<AllocatorSetup>,
-    ) -> Result<Self, BusNodeError> {
+    pub fn new(bus: B, mut clock: C, own: OwnNode, allocator: Option<AllocatorSetup>) -> Self {
         let now_us = clock();
-        let receiver = Receiver::for_node(own.node_id, &listened_ports())?;
+        let receiver = Receiver::for_node_fixed(own.node_id, &listened_ports());
         let allocator = allocator.map(|setup| {
             let config = AllocatorConfig {
                 own_node_id: own.node_id,
@@ -221,7 +243,7 @@ impl<B: CanBus, C: FnMut() -> u64> BusNode<B, C> {
             };
             (Allocator::new(config, setup.table, now_us), setup.path)
         });
-        Ok(Self {
+        Self {
             bus,
             clock,
             transmitter: Transmitter::new(own.node_id),
@@ -231,7 +253,7 @@ impl<B: CanBus, C: FnMut() -> u64> BusNode<B, C> {
             receiver,
             allocator,
             events: Vec::new(),
-        })
+        }
     }
 
     /// Now on the node's clock, µs.
@@ -290,6 +312,43 @@ impl<B: CanBus, C: FnMut() -> u64> BusNode<B, C> {
                 .request(destination, request, SERVICE_PRIORITY)?;
         self.send_all(frames.as_slice())?;
         Ok(transfer_id)
+    }
+
+    /// Asks `node` and waits for its answer: up to `attempts` requests,
+    /// `timeout_us` each. Other transfers meanwhile are served (our
+    /// services) and dropped.
+    pub fn call<Q: ServicePayload, R: ServicePayload>(
+        &mut self,
+        node: NodeId,
+        request: &Q,
+        service: &'static str,
+        attempts: u8,
+        timeout_us: u64,
+    ) -> Result<R, CallError> {
+        for _ in 0..attempts {
+            let transfer_id = self.request(node, request)?;
+            let until_us = self.now_us() + timeout_us;
+            while let Some((transfer, _)) = self.next_transfer(until_us)? {
+                if transfer.port() == Port::Response(R::SERVICE_TYPE_ID)
+                    && transfer.source() == Some(node)
+                    && transfer.transfer_id() == transfer_id
+                {
+                    return transfer
+                        .decode_service::<R>()
+                        .map_err(|source| CallError::Malformed {
+                            node,
+                            service,
+                            source,
+                        });
+                }
+            }
+        }
+        Err(CallError::NoAnswer {
+            node,
+            service,
+            attempts,
+            timeout_ms: timeout_us / 1000,
+        })
     }
 
     fn publish_status_when_due(&mut self, now_us: u64) -> Result<(), BusNodeError> {

@@ -90,8 +90,15 @@ pub struct EmulatorSetup {
     /// ESC nodes, 1..=20; ESC i has ESC index i.
     pub esc_count: u8,
     /// Node ID of ESC index 0; ESC i has `first_node_id + i`, all within
-    /// 1..=127.
+    /// 1..=127. With `dynamic_node_ids`, only the serial that ESC i's
+    /// unique ID is made from.
     pub first_node_id: u8,
+    /// The ESCs start without a node ID and ask for one (realtime only),
+    /// with ESC index 0, as out of the box.
+    pub dynamic_node_ids: bool,
+    /// Where the ESCs keep their parameters when told to save (none: they
+    /// forget them at exit).
+    pub state_file: Option<PathBuf>,
     /// The scenario's motor model.
     pub motor: MotorParams,
     /// Rotor speed at start-up, rad/s (the scenario's hover speed).
@@ -121,6 +128,11 @@ pub enum EmulatorSetupError {
         "a period of {0} µs applies to realtime mode only (lockstep answers each command at once)"
     )]
     LockstepPeriod(u64),
+    /// Dynamic node IDs in lockstep.
+    #[error(
+        "dynamic node IDs need realtime mode (allocation runs on the ESCs' clock; lockstep answers each command at once)"
+    )]
+    LockstepDynamic,
     /// A period outside 1000..=10000 µs.
     #[error("a period of {0} µs is outside 1000..=10000 µs")]
     Period(u64),
@@ -153,6 +165,8 @@ impl EmulatorSetup {
             period_us: 1000,
             esc_count: emulator_defaults::ESC_COUNT,
             first_node_id: emulator_defaults::FIRST_NODE_ID,
+            dynamic_node_ids: false,
+            state_file: None,
             motor,
             initial_speed_rad_s,
             status_rate_hz: emulator_defaults::STATUS_RATE_HZ,
@@ -172,6 +186,9 @@ impl EmulatorSetup {
         if self.mode == RunMode::Lockstep && self.period_us != 1000 {
             return Err(EmulatorSetupError::LockstepPeriod(self.period_us));
         }
+        if self.mode == RunMode::Lockstep && self.dynamic_node_ids {
+            return Err(EmulatorSetupError::LockstepDynamic);
+        }
         if self.status_rate_hz == 0 || 1000 % self.status_rate_hz != 0 {
             return Err(EmulatorSetupError::StatusRate(self.status_rate_hz));
         }
@@ -189,6 +206,8 @@ impl EmulatorSetup {
         let config = EmulatorConfig {
             esc_count: usize::from(self.esc_count),
             first_node_id: self.first_node_id,
+            dynamic_node_ids: self.dynamic_node_ids,
+            restored: Vec::new(),
             motor: self.motor,
             initial_speed_rad_s: self.initial_speed_rad_s,
             dt_s: TICK_PERIOD_S,

@@ -41,6 +41,8 @@ fn emulator_config() -> EmulatorConfig {
         status_period_ticks: 10,
         supply_voltage_v: 16.0,
         require_arming: true,
+        dynamic_node_ids: false,
+        restored: Vec::new(),
     }
 }
 

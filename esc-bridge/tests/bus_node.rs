@@ -57,8 +57,7 @@ fn bench_node(bus: LoopbackBus, allocator: Option<AllocatorSetup>) -> (Rc<Cell<u
         Box::new(reader) as Box<dyn FnMut() -> u64>,
         own(),
         allocator,
-    )
-    .unwrap();
+    );
     (time, node)
 }
 
@@ -89,6 +88,8 @@ fn the_census_finds_every_emulated_esc_with_its_info_and_rate() {
         status_period_ticks: 10,
         supply_voltage_v: 16.0,
         require_arming: true,
+        dynamic_node_ids: false,
+        restored: Vec::new(),
     })
     .unwrap();
     let mut census = Census::new();

@@ -33,6 +33,7 @@ fn execute(command: Command) -> Result<(), Failure> {
         Command::Bench(args) => command::bench::execute(args),
         Command::CanLoad(args) => command::can_load::execute(args),
         Command::CanScan(args) => command::can_scan::execute(args),
+        Command::CanParam(args) => command::can_param::execute(args),
         Command::EscSim(args) => command::esc_sim::execute(args),
         Command::Report(args) => command::report::execute(args),
     }

@@ -21,12 +21,16 @@
 
 use std::fs::File;
 use std::io::BufWriter;
+use std::path::{Path, PathBuf};
 use std::process::ExitCode;
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::{Duration, Instant, SystemTime, UNIX_EPOCH};
 
 use esc_bridge::dronecan::CanFrame;
-use esc_bridge::emulator::{EmulatorConfig, EscEmulator, Event};
+use esc_bridge::dronecan::{NodeId, UniqueId};
+use esc_bridge::emulator::{
+    EmulatorConfig, EmulatorState, EscEmulator, Event, SavedParams, StateError,
+};
 use esc_bridge::link::{CanBus, LinkError, LoggedBus};
 use esc_bridge::setup::{EmulatorSetup, EmulatorSetupError};
 use esc_bridge::socketcan_bus::SocketCanBus;
@@ -63,7 +67,7 @@ struct Resolved {
 enum ServeError {
     #[error("cannot create the CAN log {path}: {source}")]
     CanLog {
-        path: std::path::PathBuf,
+        path: PathBuf,
         #[source]
         source: std::io::Error,
     },
@@ -75,18 +79,66 @@ enum ServeError {
     Pacing(#[from] RealtimeError),
     #[error(transparent)]
     Config(#[from] esc_bridge::emulator::EmulatorConfigError),
+    #[error("cannot save the ESCs' parameters to {path}: {source}")]
+    WriteState {
+        path: PathBuf,
+        #[source]
+        source: std::io::Error,
+    },
     #[error(transparent)]
     Encode(#[from] esc_bridge::dronecan::EncodeError),
+}
+
+/// The parameters saved by an earlier run; none when the file does not
+/// exist yet.
+fn read_state(path: &Path) -> Result<Vec<(UniqueId, SavedParams)>, StartError> {
+    match std::fs::read_to_string(path) {
+        Ok(text) => EmulatorState::parse(&text).map_err(|source| StartError::State {
+            path: path.to_path_buf(),
+            source,
+        }),
+        Err(error) if error.kind() == std::io::ErrorKind::NotFound => Ok(Vec::new()),
+        Err(source) => Err(StartError::ReadState {
+            path: path.to_path_buf(),
+            source,
+        }),
+    }
+}
+
+/// Writes the ESCs' parameters whole (temporary file, then rename).
+fn write_state(path: &Path, emulator: &EscEmulator) -> Result<(), ServeError> {
+    let failed = |source| ServeError::WriteState {
+        path: path.to_path_buf(),
+        source,
+    };
+    let text = EmulatorState::to_toml(emulator.nodes().map(|(id, _, params)| (id, params)))
+        .map_err(|error| failed(std::io::Error::other(error)))?;
+    let mut temporary = path.as_os_str().to_owned();
+    temporary.push(".tmp");
+    std::fs::write(&temporary, text).map_err(failed)?;
+    std::fs::rename(&temporary, path).map_err(failed)
 }
 
 /// Why `esc-sim` did not start.
 #[derive(Debug, thiserror::Error)]
 enum StartError {
+    #[error("{path}: {source}")]
+    State {
+        path: PathBuf,
+        #[source]
+        source: StateError,
+    },
+    #[error("cannot read the state file {path}: {source}")]
+    ReadState {
+        path: PathBuf,
+        #[source]
+        source: std::io::Error,
+    },
     #[error(transparent)]
     Args(#[from] ArgsError),
     #[error("{path}: {source}")]
     Setup {
-        path: std::path::PathBuf,
+        path: PathBuf,
         #[source]
         source: EmulatorSetupError,
     },
@@ -99,12 +151,15 @@ fn resolve() -> Result<Resolved, StartError> {
         std::env::args_os(),
     )?;
     let setup: EmulatorSetup = handover::read_toml(&args.run).map_err(ArgsError::from)?;
-    let emulator = setup
+    let mut emulator = setup
         .emulator_config()
         .map_err(|source| StartError::Setup {
             path: args.run.clone(),
             source,
         })?;
+    if let Some(path) = &setup.state_file {
+        emulator.restored = read_state(path)?;
+    }
     Ok(Resolved {
         period_ns: setup.period_us * 1000,
         deadline: setup
@@ -147,12 +202,24 @@ fn serve(resolved: Resolved) -> Result<(), ServeError> {
     let mut emulator = EscEmulator::new(resolved.emulator.clone())?;
     let bus = SocketCanBus::open(&resolved.setup.interface)?;
     let config = &resolved.emulator;
+    let ids = match emulator
+        .nodes()
+        .map(|(_, node, _)| node)
+        .collect::<Option<Vec<_>>>()
+    {
+        Some(ids) => format!(
+            "node ids {}",
+            ids.iter()
+                .map(ToString::to_string)
+                .collect::<Vec<_>>()
+                .join(", ")
+        ),
+        None => "some without a node ID, asking for one".to_string(),
+    };
     eprintln!(
-        "esc-sim: ready on {}: {} ESCs (node ids {}..={}), {}, status {} Hz, command timeout {} ms",
+        "esc-sim: ready on {}: {} ESCs ({ids}), {}, status {} Hz, command timeout {} ms",
         resolved.setup.interface,
         config.esc_count,
-        config.first_node_id,
-        usize::from(config.first_node_id) + config.esc_count - 1,
         match resolved.setup.mode {
             RunMode::Lockstep => "lockstep mode".to_string(),
             RunMode::Realtime if resolved.period_ns == TICK_PERIOD_NS =>
@@ -222,6 +289,8 @@ fn run(
     let now_us = || realtime::monotonic_now_ns() / 1000;
     let mut next_step_tick = 0u64;
     let mut timeouts_reported = 0;
+    let state_file = resolved.setup.state_file.as_deref();
+    let mut known_ids: Vec<Option<NodeId>> = emulator.nodes().map(|(_, node, _)| node).collect();
     let stopping =
         || STOP.load(Ordering::SeqCst) || resolved.deadline.is_some_and(|at| Instant::now() >= at);
     while !stopping() {
@@ -231,7 +300,7 @@ fn run(
             // the motors stay on wall time.
             pacer.wait_until_release(next_step_tick)?;
             while let Some(received) = bus.receive(Duration::ZERO).map_err(receive_error)? {
-                if !answer_service(bus, emulator, &received, now_us())? {
+                if !answer_service(bus, emulator, &received, now_us(), state_file)? {
                     emulator.accept(&received, wall_tick(), now_us());
                 }
             }
@@ -247,7 +316,8 @@ fn run(
                 .receive(Duration::from_millis(5))
                 .map_err(receive_error)?
             {
-                Some(received) if answer_service(bus, emulator, &received, now_us())? => {}
+                Some(received)
+                    if answer_service(bus, emulator, &received, now_us(), state_file)? => {}
                 Some(received) => {
                     if emulator.accept(&received, wall_tick(), now_us()) == Event::Command {
                         emulator.answer_command(&mut sender(bus))?;
@@ -259,6 +329,14 @@ fn run(
                         next_step_tick = wall_tick();
                     }
                 }
+            }
+        }
+        for (position, (_, node, _)) in emulator.nodes().enumerate() {
+            if let (Some(node), Some(known)) = (node, known_ids.get_mut(position))
+                && known.is_none()
+            {
+                *known = Some(node);
+                eprintln!("esc-sim: ESC {position} got node ID {node}");
             }
         }
         let timeouts = emulator.stats().command_timeouts;
@@ -281,13 +359,23 @@ fn answer_service(
     emulator: &mut EscEmulator,
     received: &esc_bridge::link::Received,
     now_us: u64,
+    state_file: Option<&Path>,
 ) -> Result<bool, ServeError> {
-    match received {
-        esc_bridge::link::Received::Frame(frame) => {
-            Ok(emulator.serve(frame, now_us, &mut sender(bus))?)
-        }
-        esc_bridge::link::Received::Foreign(_) => Ok(false),
+    let esc_bridge::link::Received::Frame(frame) = received else {
+        return Ok(false);
+    };
+    let mut answer = Vec::new();
+    let served = emulator.serve(frame, now_us, &mut |frame| answer.push(*frame))?;
+    // A save is answered once the file is written, so "ok" means saved.
+    if emulator.take_save_request()
+        && let Some(path) = state_file
+    {
+        write_state(path, emulator)?;
+        eprintln!("esc-sim: parameters saved to {}", path.display());
     }
+    let mut send = sender(bus);
+    answer.iter().for_each(&mut send);
+    Ok(served)
 }
 
 fn receive_error(error: LinkError) -> ServeError {

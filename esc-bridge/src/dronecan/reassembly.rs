@@ -467,6 +467,24 @@ impl Receiver {
         Ok(receiver)
     }
 
+    /// Like [`Receiver::for_node`] for a fixed list, checked at compile
+    /// time, so this cannot fail; a port listed twice keeps its first
+    /// signature.
+    pub fn for_node_fixed<const N: usize>(local: NodeId, ports: &[(Port, u64); N]) -> Self {
+        const {
+            assert!(
+                N <= MAX_RECEIVED_DATA_TYPES,
+                "more ports than MAX_RECEIVED_DATA_TYPES"
+            );
+        }
+        let mut receiver = Self::empty(Some(local));
+        for &(port, signature) in ports {
+            // Only a duplicate can be refused here (see above).
+            let _first_signature_kept = receiver.insert(port, signature);
+        }
+        receiver
+    }
+
     /// A receiver of node `local` for a list of (port, signature) pairs:
     /// broadcasts of the listed message types, and the listed requests and
     /// responses when addressed to `local`.

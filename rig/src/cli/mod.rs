@@ -10,6 +10,7 @@ use clap::{Parser, Subcommand};
 
 use crate::command::bench::BenchArgs;
 use crate::command::can_load::CanLoadArgs;
+use crate::command::can_param::CanParamArgs;
 use crate::command::can_scan::CanScanArgs;
 use crate::command::compare::CompareArgs;
 use crate::command::esc_sim::EscSimArgs;
@@ -52,6 +53,9 @@ pub enum Command {
     /// Bus load of a `candump -L` log (e.g. from `esc-bridge --can-log`) on a
     /// classic CAN bus, per data type, with exact and worst-case bit stuffing.
     CanLoad(CanLoadArgs),
+    /// A node's parameters over DroneCAN: list, get, set (and save), e.g. an
+    /// ESC's index.
+    CanParam(CanParamArgs),
     /// Census of a CAN bus: every node (ID, name, unique ID, health, ESC
     /// indices and rates), the interface's state, other command senders and
     /// allocators; answers allocation requests meanwhile.

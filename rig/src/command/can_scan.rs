@@ -8,14 +8,13 @@
 //! allocator.
 
 use std::path::PathBuf;
-use std::time::Instant;
 
 use anyhow::Context as _;
-use esc_bridge::bus_node::{AllocatorSetup, BusEvent, BusNode, load_table, machine_unique_id};
+use esc_bridge::bus_node::{AllocatorSetup, BusEvent, BusNode, load_table};
 use esc_bridge::dronecan::node::{
     AllocatorEvent, Census, CensusReport, DEFAULT_DISCOVERY_US, HexId,
 };
-use esc_bridge::dronecan::{BoundedBytes, GetNodeInfoRequest, NodeId, SoftwareVersion};
+use esc_bridge::dronecan::{GetNodeInfoRequest, NodeId};
 use esc_bridge::socketcan_bus::{InterfaceState, SocketCanBus, interface_state};
 use serde::Serialize;
 
@@ -101,12 +100,7 @@ pub fn execute(args: CanScanArgs) -> Result<(), Failure> {
         })
     };
     let bus = SocketCanBus::open(&args.interface).map_err(|e| failed(e.into()))?;
-    let own = esc_bridge::dronecan::node::OwnNode {
-        node_id,
-        unique_id: machine_unique_id("rig can-scan"),
-        name: BoundedBytes::new(b"org.quadrig.can-scan").map_err(Failure::input)?,
-        software_version: software_version(),
-    };
+    let own = super::own_node(node_id, "can-scan")?;
     match node_allocator_path(&allocator) {
         Some(path) => eprintln!(
             "can-scan: listening on {} as node {node_id} for {} s, allocator on (table {})",
@@ -119,9 +113,7 @@ pub fn execute(args: CanScanArgs) -> Result<(), Failure> {
             args.interface, args.duration_s
         ),
     }
-    let started = Instant::now();
-    let clock = move || started.elapsed().as_micros() as u64;
-    let mut node = BusNode::new(bus, clock, own, allocator).map_err(|e| failed(e.into()))?;
+    let mut node = BusNode::new(bus, super::monotonic_clock(), own, allocator);
     let mut census = Census::new();
     let listen_until_us = args.duration_s * 1_000_000;
     // After listening, a little longer for the last GetNodeInfo answers.
@@ -200,16 +192,6 @@ pub fn execute(args: CanScanArgs) -> Result<(), Failure> {
 
 fn node_allocator_path(setup: &Option<AllocatorSetup>) -> Option<&std::path::Path> {
     setup.as_ref().map(|setup| setup.path.as_path())
-}
-
-fn software_version() -> SoftwareVersion {
-    let mut parts = env!("CARGO_PKG_VERSION").split('.');
-    let mut next = || parts.next().and_then(|p| p.parse().ok()).unwrap_or(0);
-    SoftwareVersion {
-        major: next(),
-        minor: next(),
-        ..SoftwareVersion::default()
-    }
 }
 
 fn optional<T: std::fmt::Display>(value: Option<T>) -> String {

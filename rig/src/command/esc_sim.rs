@@ -36,9 +36,19 @@ pub struct EscSimArgs {
     /// Number of ESC nodes (1..=20); ESC i has ESC index i.
     #[arg(long, default_value_t = defaults::ESC_COUNT, value_parser = clap::value_parser!(u8).range(1..=20))]
     escs: u8,
-    /// Node id of ESC index 0; ESC i is this + i (all within 1..=127).
-    #[arg(long, default_value_t = defaults::FIRST_NODE_ID, value_parser = clap::value_parser!(u8).range(1..=127))]
-    first_node_id: u8,
+    /// Node ID of ESC index 0, ESC i having this + i (all within 1..=127);
+    /// or `dynamic`: the ESCs have none and ask for one, with ESC index 0,
+    /// as out of the box (realtime only).
+    #[arg(long, default_value = "20", value_name = "N|dynamic", value_parser = parse_node_id)]
+    node_id: NodeIdArg,
+    /// With `--node-id dynamic`: ESC i's unique ID is that of the static
+    /// ESC with node ID this + i (1..=127; default 20).
+    #[arg(long, value_parser = clap::value_parser!(u8).range(1..=127))]
+    serial: Option<u8>,
+    /// Keep the ESCs' parameters (ESC index, direction, node ID) in this
+    /// file when they are told to save, and start from it.
+    #[arg(long, value_name = "FILE")]
+    state: Option<PathBuf>,
     /// Realtime: esc.Status rate per ESC, Hz (a divisor of 1000: 1, 2, 4, 5,
     /// 8, 10, …, 500, 1000).
     #[arg(long, default_value_t = defaults::STATUS_RATE_HZ)]
@@ -64,6 +74,25 @@ pub struct EscSimArgs {
     out: PathBuf,
 }
 
+/// `--node-id`: a static first node ID, or dynamic allocation.
+#[derive(Clone, Copy, Debug)]
+enum NodeIdArg {
+    Static(u8),
+    Dynamic,
+}
+
+fn parse_node_id(text: &str) -> Result<NodeIdArg, String> {
+    match text {
+        "dynamic" => Ok(NodeIdArg::Dynamic),
+        _ => match text.parse::<u8>() {
+            Ok(id) if (1..=127).contains(&id) => Ok(NodeIdArg::Static(id)),
+            _ => Err(format!(
+                "`{text}` is neither a node ID in 1..=127 nor `dynamic`"
+            )),
+        },
+    }
+}
+
 /// Runs `rig esc-sim`: returns only when the emulator cannot be started.
 pub fn execute(args: EscSimArgs) -> Result<(), Failure> {
     let scenario = load(&args.scenario, None)?;
@@ -71,7 +100,19 @@ pub fn execute(args: EscSimArgs) -> Result<(), Failure> {
     setup.mode = args.mode.into();
     setup.period_us = args.period_us;
     setup.esc_count = args.escs;
-    setup.first_node_id = args.first_node_id;
+    match (args.node_id, args.serial) {
+        (NodeIdArg::Static(first), None) => setup.first_node_id = first,
+        (NodeIdArg::Static(_), Some(_)) => {
+            return Err(Failure::input(anyhow::anyhow!(
+                "--serial applies with --node-id dynamic only (a static ESC's unique ID follows its node ID)"
+            )));
+        }
+        (NodeIdArg::Dynamic, serial) => {
+            setup.first_node_id = serial.unwrap_or(defaults::FIRST_NODE_ID);
+            setup.dynamic_node_ids = true;
+        }
+    }
+    setup.state_file = args.state;
     setup.status_rate_hz = args.status_rate_hz;
     setup.command_timeout_ms = args.command_timeout_ms;
     setup.supply_voltage_v = args.supply_voltage_v;

@@ -9,7 +9,12 @@ One JSON object per line on stdout.
         Prints {"node_id": N, "asked_s": T} once granted, T from its first
         request; {"node_id": null} if SECONDS pass first.
 
-Both print "ready" on stderr once pydronecan is loaded (slow in the
+    allocator IFACE NODE_ID SECONDS
+        pydronecan's own allocation server (CentralizedServer, with its
+        NodeMonitor) on node NODE_ID. Prints its table at the end, one
+        {"unique_id", "node_id"} line per node it allocated or saw.
+
+All print "ready" on stderr once pydronecan is loaded (slow in the
 emulated VM), then wait for a line on stdin before they start.
     monitor IFACE NODE_ID SECONDS
         A pydronecan node (NODE_ID) running pydronecan's NodeMonitor, which
@@ -142,6 +147,21 @@ def monitor(iface, node_id, seconds):
         print(json.dumps(line))
 
 
+def allocator(iface, node_id, seconds):
+    node = Node(native_driver(iface), node_id=node_id)
+    monitor = dronecan.app.node_monitor.NodeMonitor(node)
+    server = dronecan.app.dynamic_node_id.CentralizedServer(node, monitor)
+    deadline = time.monotonic() + seconds
+    while time.monotonic() < deadline:
+        try:
+            node.spin(0.1)
+        except TransferError:
+            pass
+    for unique_id, allocated in server.get_allocation_table():
+        if unique_id is not None and allocated != node_id:
+            print(json.dumps({"unique_id": bytes(unique_id).hex(), "node_id": allocated}))
+
+
 def wait_for_go():
     """Tell the test pydronecan is loaded, then wait until it says go."""
     print("ready", file=sys.stderr, flush=True)
@@ -152,6 +172,9 @@ if __name__ == "__main__":
     if len(sys.argv) == 5 and sys.argv[1] == "allocatee":
         wait_for_go()
         allocatee(sys.argv[2], sys.argv[3], float(sys.argv[4]))
+    elif len(sys.argv) == 5 and sys.argv[1] == "allocator":
+        wait_for_go()
+        allocator(sys.argv[2], int(sys.argv[3]), float(sys.argv[4]))
     elif len(sys.argv) == 5 and sys.argv[1] == "monitor":
         wait_for_go()
         monitor(sys.argv[2], int(sys.argv[3]), float(sys.argv[4]))

@@ -343,3 +343,167 @@ fn issue_15_an_anonymous_pydronecan_node_gets_its_id_from_our_allocator_and_keep
     );
     let _ = std::fs::remove_dir_all(dir);
 }
+
+/// `rig esc-sim --node-id dynamic` with `escs` ESCs whose unique IDs are
+/// those of serials `serial..`, keeping their parameters in `state`.
+fn start_dynamic_emulator(dir: &Path, name: &str, escs: u8, serial: u8, state: &Path) -> Reaped {
+    let log = dir.join(format!("{name}.log"));
+    let out = dir.join(name);
+    let mut child = Command::new(rig_binary())
+        .args(["esc-sim", scenario_path("hover-pulse").to_str().unwrap()])
+        .args(["--can", &interface(), "--mode", "realtime"])
+        .args(["--status-rate-hz", "10", "--node-id", "dynamic"])
+        .args(["--escs", &escs.to_string(), "--serial", &serial.to_string()])
+        .args(["--state", state.to_str().unwrap()])
+        .args(["--duration-s", "300", "--out", out.to_str().unwrap()])
+        .stderr(Stdio::from(std::fs::File::create(&log).unwrap()))
+        .spawn()
+        .unwrap();
+    wait_for_line(&log, "esc-sim: ready", &mut child, Duration::from_secs(60));
+    Reaped(Some(child))
+}
+
+fn hex(id: [u8; 16]) -> String {
+    id.iter().map(|byte| format!("{byte:02x}")).collect()
+}
+
+#[test]
+fn issue_15_pydronecans_allocator_gives_dynamic_emulated_escs_their_ids() {
+    let _serial = serial();
+    require_bus();
+    let dir = scratch_dir("vcan-pydronecan-allocator");
+    let mut server = Peer::start(&dir, "allocator", &["allocator", &interface(), "100", "12"]);
+    let _escs = start_dynamic_emulator(&dir, "esc-sim", 2, 20, &dir.join("state.toml"));
+    server.go();
+    let table = server.results();
+    let log = std::fs::read_to_string(dir.join("esc-sim.log")).unwrap();
+    for (position, serial) in [(0, 20), (1, 21)] {
+        let unique_id = hex(esc_bridge::emulator::emulated_unique_id(serial));
+        let entry = table
+            .iter()
+            .find(|entry| entry["unique_id"] == unique_id.as_str())
+            .unwrap_or_else(|| {
+                panic!("pydronecan allocated no ID to {unique_id}: {table:?}\n{log}")
+            });
+        let node_id = entry["node_id"].as_u64().unwrap();
+        assert!(
+            log.contains(&format!("esc-sim: ESC {position} got node ID {node_id}")),
+            "{log}"
+        );
+    }
+    let _ = std::fs::remove_dir_all(dir);
+}
+
+#[test]
+fn issue_15_bench_bring_up_four_escs_out_of_the_box_get_ids_and_indices() {
+    let _serial = serial();
+    require_bus();
+    let dir = scratch_dir("vcan-bring-up");
+    let table = dir.join("allocation.txt");
+    let table_arg = table.to_str().unwrap().to_string();
+    // 1. Four ESCs with no node ID and ESC index 0, one process each.
+    let _escs: Vec<Reaped> = (0..4u8)
+        .map(|i| {
+            let state = dir.join(format!("state-{i}.toml"));
+            start_dynamic_emulator(&dir, &format!("esc-sim-{i}"), 1, 30 + i, &state)
+        })
+        .collect();
+    // 2. The census gives them IDs and lists them.
+    let scan = |name: &str| {
+        Scan::start(
+            &dir,
+            name,
+            &["--duration-s", "8", "--allocation-table", &table_arg],
+        )
+        .report()
+    };
+    let report = scan("scan-1");
+    let node_of = |report: &Value, serial: u8| -> (u64, Vec<u64>) {
+        let unique_id = hex(esc_bridge::emulator::emulated_unique_id(serial));
+        let node = report["nodes"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .find(|node| node["unique_id"] == unique_id.as_str())
+            .unwrap_or_else(|| panic!("no node with unique ID {unique_id}: {report:#}"));
+        let indices = node["escs"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .map(|esc| esc["esc_index"].as_u64().unwrap())
+            .collect();
+        (node["node_id"].as_u64().unwrap(), indices)
+    };
+    let mut ids = Vec::new();
+    for i in 0..4u8 {
+        let (node_id, indices) = node_of(&report, 30 + i);
+        assert_eq!(indices, [0], "ESC {i} out of the box reports index 0");
+        ids.push(node_id);
+    }
+    let mut sorted = ids.clone();
+    sorted.sort_unstable();
+    assert_eq!(sorted, [122, 123, 124, 125], "{report:#}");
+    // 3. Each gets its index, saved.
+    for (i, node_id) in ids.iter().enumerate() {
+        let output = Command::new(rig_binary())
+            .args([
+                "can-param",
+                &interface(),
+                &node_id.to_string(),
+                "ESC_NUMBER",
+            ])
+            .arg(i.to_string())
+            .output()
+            .unwrap();
+        let stdout = String::from_utf8_lossy(&output.stdout);
+        assert!(
+            output.status.success(),
+            "{stdout}{}",
+            String::from_utf8_lossy(&output.stderr)
+        );
+        assert!(
+            stdout.starts_with(&format!("ESC_NUMBER = {i}  (default 0, 0..=19)")),
+            "{stdout}"
+        );
+        assert!(
+            stdout.contains(&format!("saved on node {node_id}")),
+            "{stdout}"
+        );
+        let state = std::fs::read_to_string(dir.join(format!("state-{i}.toml"))).unwrap();
+        assert!(state.contains(&format!("esc_index = {i}")), "{state}");
+    }
+    // A listing names every parameter; a value of the wrong type is refused.
+    let output = Command::new(rig_binary())
+        .args(["can-param", &interface(), &ids[0].to_string()])
+        .output()
+        .unwrap();
+    let listing = String::from_utf8_lossy(&output.stdout);
+    for name in ["CAN_NODE = 0", "ESC_NUMBER = 0", "ESC_REVERSE = 0"] {
+        assert!(listing.contains(name), "{listing}");
+    }
+    let output = Command::new(rig_binary())
+        .args([
+            "can-param",
+            &interface(),
+            &ids[1].to_string(),
+            "ESC_NUMBER",
+            "one",
+        ])
+        .output()
+        .unwrap();
+    let stderr = String::from_utf8_lossy(&output.stderr);
+    assert_eq!(output.status.code(), Some(2), "{stderr}");
+    assert!(
+        stderr.contains("ESC_NUMBER is an integer; `one` is not one"),
+        "{stderr}"
+    );
+    // The census now shows each at its own index, with the same node IDs.
+    let report = scan("scan-2");
+    for i in 0..4u8 {
+        assert_eq!(
+            node_of(&report, 30 + i),
+            (ids[usize::from(i)], vec![u64::from(i)])
+        );
+    }
+    let _ = std::fs::remove_dir_all(dir);
+}

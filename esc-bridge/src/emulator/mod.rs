@@ -25,14 +25,19 @@
 //! Voltage is the configured supply voltage; current and temperature are not
 //! modelled and are reported as NaN, which DroneCAN defines as "unknown".
 
+mod node;
+mod state;
+
+pub use node::{EMULATED_NODE_NAME, SavedParams, emulated_unique_id};
+pub use state::{EmulatorState, SavedEsc, StateError};
+
 use crate::dronecan::{
-    ArmingStatus, BoundedBytes, CanFrame, CanId, EscStatus, GetNodeInfoRequest,
-    GetNodeInfoResponse, HardwareVersion, Message, NodeHealth, NodeId, NodeMode, NodeStatus, Port,
-    Priority, RawCommand, Receiver, SafetyState, ServicePayload, SoftwareVersion, Transmitter,
-    UniqueId,
+    Allocation, ArmingStatus, CanFrame, CanId, EscStatus, Message, NodeHealth, NodeId, NodeMode,
+    NodeStatus, Priority, RawCommand, Receiver, SafetyState, UniqueId,
 };
 use crate::link::Received;
 use crate::sim::{Motor, MotorParams, RAW_COMMAND_MAX, speed_to_rpm};
+use node::EmulatedNode;
 
 /// Priority of esc.Status (VESC's CANARD_TRANSFER_PRIORITY_LOW).
 pub const STATUS_PRIORITY: u8 = 24;
@@ -40,19 +45,6 @@ pub const STATUS_PRIORITY: u8 = 24;
 pub const NODE_STATUS_PRIORITY: u8 = 30;
 /// NodeStatus period, ticks (1 Hz).
 pub const NODE_STATUS_PERIOD_TICKS: u64 = 1000;
-
-/// The name emulated ESCs give in GetNodeInfo.
-pub const EMULATED_NODE_NAME: &[u8] = b"org.quadrig.esc-sim";
-
-/// The unique ID of the emulated ESC with node ID `node_id`: fixed per node
-/// ID, so a census and an allocation table see the same node every run.
-pub fn emulated_unique_id(node_id: u8) -> UniqueId {
-    let mut id = *b"quadrig-esc-sim\0";
-    if let Some(last) = id.last_mut() {
-        *last = node_id;
-    }
-    id
-}
 
 /// Configuration of the emulated ESCs.
 #[derive(Clone, Debug)]
@@ -77,6 +69,13 @@ pub struct EmulatorConfig {
     pub supply_voltage_v: f32,
     /// Stay at zero output until SafetyState and ArmingStatus allow it.
     pub require_arming: bool,
+    /// The ESCs have no node ID and ask for one (AP_Periph's `CAN_NODE` =
+    /// 0), and start with ESC index 0, as out of the box; `first_node_id +
+    /// i` is then only ESC i's serial (its unique ID).
+    pub dynamic_node_ids: bool,
+    /// Parameters saved by an earlier run, by unique ID (`esc-sim --state`);
+    /// ESCs not listed start with their defaults.
+    pub restored: Vec<(UniqueId, SavedParams)>,
 }
 
 /// Why a configuration was refused.
@@ -102,12 +101,8 @@ pub enum EmulatorConfigError {
 }
 
 struct EmulatedEsc {
-    esc_index: u8,
-    node: NodeId,
-    unique_id: UniqueId,
-    transmitter: Transmitter,
-    /// Service requests addressed to this node.
-    services: Receiver,
+    /// Its node: identity, parameters, services.
+    node: EmulatedNode,
     motor: Motor,
     /// Mean rotor speed over the last step, rad/s.
     mean_speed_rad_s: f64,
@@ -188,29 +183,29 @@ impl EscEmulator {
         }
         let mut escs = Vec::with_capacity(config.esc_count);
         for index in 0..config.esc_count {
-            let node = NodeId::new(config.first_node_id + index as u8).map_err(|_| {
-                EmulatorConfigError::NodeIds {
-                    first: config.first_node_id,
-                    last,
+            let serial = config.first_node_id + index as u8;
+            let unique_id = emulated_unique_id(serial);
+            let defaults = if config.dynamic_node_ids {
+                SavedParams {
+                    esc_index: 0,
+                    reversed: false,
+                    node_id: 0,
                 }
-            })?;
+            } else {
+                SavedParams {
+                    esc_index: index as u8,
+                    reversed: false,
+                    node_id: serial,
+                }
+            };
+            let params = config
+                .restored
+                .iter()
+                .find(|(id, _)| *id == unique_id)
+                .map_or(defaults, |(_, saved)| *saved);
             let motor = Motor::new(config.motor, config.initial_speed_rad_s, config.dt_s);
             escs.push(EmulatedEsc {
-                esc_index: index as u8,
-                node,
-                unique_id: emulated_unique_id(node.get()),
-                transmitter: Transmitter::new(node),
-                services: Receiver::for_node(
-                    node,
-                    &[(
-                        Port::Request(GetNodeInfoRequest::SERVICE_TYPE_ID),
-                        GetNodeInfoRequest::SIGNATURE,
-                    )],
-                )
-                .map_err(|_| EmulatorConfigError::NodeIds {
-                    first: config.first_node_id,
-                    last,
-                })?,
+                node: EmulatedNode::new(unique_id, params, defaults),
                 mean_speed_rad_s: config.initial_speed_rad_s,
                 motor,
                 raw: 0,
@@ -224,6 +219,7 @@ impl EscEmulator {
                 (SafetyState::DATA_TYPE_ID, SafetyState::SIGNATURE),
                 (ArmingStatus::DATA_TYPE_ID, ArmingStatus::SIGNATURE),
                 (NodeStatus::DATA_TYPE_ID, NodeStatus::SIGNATURE),
+                (Allocation::DATA_TYPE_ID, Allocation::SIGNATURE),
             ]),
             command: [0; 20],
             command_len: 0,
@@ -304,6 +300,22 @@ impl EscEmulator {
                     Event::Rejected
                 }
             },
+            Some(Allocation::DATA_TYPE_ID) => match Allocation::decode(payload) {
+                Ok(message) => {
+                    // The allocatee runs on the motors' clock (emulated
+                    // ticks), as `step` polls it; `now_us` is the
+                    // reassembly's wall clock.
+                    for esc in &mut self.escs {
+                        esc.node
+                            .on_allocation(&message, transfer.source(), tick * 1000);
+                    }
+                    Event::None
+                }
+                Err(_) => {
+                    self.stats.rejected_frames += 1;
+                    Event::Rejected
+                }
+            },
             _ => {
                 self.stats.ignored_transfers += 1;
                 Event::None
@@ -311,14 +323,14 @@ impl EscEmulator {
         }
     }
 
-    /// The command slot for ESC index `esc_index`, after the arming gate
-    /// and the timeout; negative (reverse) commands are not supported by
-    /// this motor model and stop it.
-    fn effective_raw(&self, esc_index: u8) -> i16 {
-        if self.timed_out || !self.is_armed() {
+    /// The command slot of an ESC, after the arming gate and the timeout;
+    /// an ESC without a node ID ignores commands. Negative (reverse)
+    /// commands are not supported by this motor model and stop it.
+    fn effective_raw(&self, esc: &EmulatedEsc) -> i16 {
+        if self.timed_out || !self.is_armed() || esc.node.node_id().is_none() {
             return 0;
         }
-        let slot = usize::from(esc_index);
+        let slot = usize::from(esc.node.esc_index());
         if slot < self.command_len {
             self.command[slot].clamp(0, RAW_COMMAND_MAX)
         } else {
@@ -328,7 +340,7 @@ impl EscEmulator {
 
     fn advance_motors(&mut self) {
         for position in 0..self.escs.len() {
-            let raw = self.effective_raw(self.escs[position].esc_index);
+            let raw = self.effective_raw(&self.escs[position]);
             let esc = &mut self.escs[position];
             esc.raw = raw;
             esc.mean_speed_rad_s = esc.motor.step(raw);
@@ -345,7 +357,7 @@ impl EscEmulator {
             rpm: speed_to_rpm(esc.mean_speed_rad_s),
             power_rating_pct: ((i32::from(esc.raw) * 100 + i32::from(RAW_COMMAND_MAX) / 2)
                 / i32::from(RAW_COMMAND_MAX)) as u8,
-            esc_index: esc.esc_index,
+            esc_index: esc.node.esc_index(),
         }
     }
 
@@ -356,11 +368,11 @@ impl EscEmulator {
     ) -> Result<(), crate::dronecan::EncodeError> {
         let status = self.status_of(&self.escs[position]);
         let priority = Priority::new(STATUS_PRIORITY)?;
-        let frames = self.escs[position]
-            .transmitter
-            .broadcast(&status, priority)?;
-        for frame in frames.as_slice() {
-            out(frame);
+        // A node without an ID sends nothing but its allocation requests.
+        if let Some(transmitter) = self.escs[position].node.transmitter() {
+            for frame in transmitter.broadcast(&status, priority)?.as_slice() {
+                out(frame);
+            }
         }
         Ok(())
     }
@@ -373,8 +385,10 @@ impl EscEmulator {
         let status = self.node_status(uptime_s);
         let priority = Priority::new(NODE_STATUS_PRIORITY)?;
         for esc in &mut self.escs {
-            for frame in esc.transmitter.broadcast(&status, priority)?.as_slice() {
-                out(frame);
+            if let Some(transmitter) = esc.node.transmitter() {
+                for frame in transmitter.broadcast(&status, priority)?.as_slice() {
+                    out(frame);
+                }
             }
         }
         Ok(())
@@ -407,6 +421,10 @@ impl EscEmulator {
     ) -> Result<(), crate::dronecan::EncodeError> {
         self.check_timeout(tick);
         self.advance_motors();
+        let now_us = tick * 1000;
+        for esc in &mut self.escs {
+            esc.node.poll_allocation(now_us, out)?;
+        }
         let period = self.config.status_period_ticks;
         let count = self.escs.len() as u64;
         for position in 0..self.escs.len() {
@@ -438,8 +456,9 @@ impl EscEmulator {
     }
 
     /// Answers a service request addressed to one of the emulated nodes
-    /// (GetNodeInfo), sending the response through `out`. Returns false
-    /// for any other frame, which is for [`Self::accept`].
+    /// (GetNodeInfo, param.GetSet, param.ExecuteOpcode), sending the
+    /// response through `out`. Returns false for any other frame, which is
+    /// for [`Self::accept`].
     pub fn serve(
         &mut self,
         frame: &CanFrame,
@@ -454,34 +473,32 @@ impl EscEmulator {
         };
         let uptime_s = (self.motor_ticks / NODE_STATUS_PERIOD_TICKS) as u32;
         let status = self.node_status(uptime_s);
-        let Some(esc) = self.escs.iter_mut().find(|esc| esc.node == destination) else {
-            return Ok(true);
-        };
-        let Ok(Some(request)) = esc.services.accept(frame, now_us) else {
-            return Ok(true);
-        };
-        let (Some(source), Ok(name)) = (request.source(), BoundedBytes::new(EMULATED_NODE_NAME))
-        else {
-            return Ok(true);
-        };
-        let info = GetNodeInfoResponse {
-            status,
-            software_version: SoftwareVersion::default(),
-            hardware_version: HardwareVersion {
-                major: 0,
-                minor: 0,
-                unique_id: esc.unique_id,
-                certificate_of_authenticity: BoundedBytes::EMPTY,
-            },
-            name,
-        };
-        let frames =
-            esc.transmitter
-                .respond(source, request.transfer_id(), &info, request.priority())?;
-        for frame in frames.as_slice() {
-            out(frame);
+        if let Some(esc) = self
+            .escs
+            .iter_mut()
+            .find(|esc| esc.node.node_id() == Some(destination))
+        {
+            esc.node.serve(frame, now_us, status, out)?;
         }
         Ok(true)
+    }
+
+    /// Every ESC's unique ID, node ID (none while it asks for one) and
+    /// parameters, in ESC order.
+    pub fn nodes(&self) -> impl Iterator<Item = (&UniqueId, Option<NodeId>, SavedParams)> + '_ {
+        self.escs
+            .iter()
+            .map(|esc| (esc.node.unique_id(), esc.node.node_id(), esc.node.params()))
+    }
+
+    /// True once after a node was told to save its parameters (the shell
+    /// then writes [`Self::nodes`]' parameters to its state file).
+    pub fn take_save_request(&mut self) -> bool {
+        let mut requested = false;
+        for esc in &mut self.escs {
+            requested |= esc.node.take_save_request();
+        }
+        requested
     }
 
     /// Zeroes the outputs when the last command is older than the timeout.
