@@ -20,11 +20,16 @@
 use rig_msgs::{EscFeedback, EscLinkStats, MOTOR_COUNT, MotorCommand, Stamp};
 
 use crate::dronecan::{
-    ArmingStatus, CanFrame, EscStatus, Message, NodeHealth, NodeId, NodeMode, NodeStatus, Priority,
-    RawCommand, Receiver, RxError, SafetyState, Transmitter,
+    Allocation, ArmingStatus, CanFrame, CanId, EscStatus, Message, NodeHealth, NodeId, NodeMode,
+    NodeStatus, Priority, RawCommand, Receiver, RxError, SafetyState, Transmitter,
 };
 use crate::link::Received;
 use crate::sim::{rpm_to_speed, speed_to_raw};
+
+/// An ESC that has never reported gets this long, ticks, before it counts
+/// as offline: an ESC still waiting for a node ID sends an allocation
+/// request at least once a second, and is then named as such instead.
+pub const FIRST_REPORT_TICKS: u64 = 1100;
 
 /// Largest RawCommand slot index (`int14[<=20] cmd`).
 pub const MAX_ESC_INDEX: u8 = 19;
@@ -186,9 +191,40 @@ pub enum BridgeError {
         esc_index: u8,
         /// Ticks since its last esc.Status (since the start if none came).
         silent_ticks: u64,
-        /// `offline_after_ticks`.
+        /// `offline_after_ticks`; [`FIRST_REPORT_TICKS`] at least for an ESC
+        /// that never reported.
         limit_ticks: u64,
     },
+    /// A frame came from our own node ID: another node has it.
+    #[error(
+        "another node on the bus uses node ID {node_id}, the bridge's: give the bridge another one (--node-id) or that node another ID"
+    )]
+    NodeIdConflict {
+        /// The contested node ID.
+        node_id: NodeId,
+    },
+    /// Nodes on the bus have no node ID and ask for one: ESCs out of the
+    /// box, which ignore commands until they have one.
+    #[error(
+        "{count} allocation request(s) on the bus: a node without a node ID (unique ID starting {first}) waits for one and ignores commands; give the ESCs IDs with `rig can-scan IFACE` (it runs the allocator) or set their CAN_NODE"
+    )]
+    WaitingForNodeId {
+        /// First 6 bytes of the first requester's unique ID.
+        first: UniquePrefix,
+        /// Requests seen.
+        count: u64,
+    },
+}
+
+/// The first 6 bytes of a unique ID (what an allocation request's first
+/// stage carries), printed as hex.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct UniquePrefix(pub [u8; 6]);
+
+impl std::fmt::Display for UniquePrefix {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        self.0.iter().try_for_each(|byte| write!(f, "{byte:02x}"))
+    }
 }
 
 /// The latest telemetry of one ESC.
@@ -257,6 +293,10 @@ pub struct CanEscBridge {
     config: BridgeConfig,
     transmitter: Transmitter,
     receiver: Receiver,
+    /// A frame came from our node ID.
+    conflict: bool,
+    /// Allocation requests seen, and the first one's unique-ID prefix.
+    waiting: Option<(UniquePrefix, u64)>,
     escs: [EscTrack; MOTOR_COUNT],
     last_raw: [i16; MOTOR_COUNT],
     stats: EscLinkStats,
@@ -279,7 +319,10 @@ impl CanEscBridge {
             receiver: Receiver::new(&[
                 (EscStatus::DATA_TYPE_ID, EscStatus::SIGNATURE),
                 (NodeStatus::DATA_TYPE_ID, NodeStatus::SIGNATURE),
+                (Allocation::DATA_TYPE_ID, Allocation::SIGNATURE),
             ]),
+            conflict: false,
+            waiting: None,
             escs: [EscTrack::default(); MOTOR_COUNT],
             last_raw: [0; MOTOR_COUNT],
             stats: EscLinkStats::default(),
@@ -411,6 +454,11 @@ impl CanEscBridge {
                 return;
             }
         };
+        if let Ok(can_id) = CanId::from_raw(frame.id())
+            && can_id.source() == Some(self.config.node_id)
+        {
+            self.conflict = true;
+        }
         let transfer = match self.receiver.accept(frame, now_us) {
             Ok(Some(transfer)) => transfer,
             Ok(None) => return,
@@ -457,6 +505,21 @@ impl CanEscBridge {
                     self.stats.malformed_frames = self.stats.malformed_frames.saturating_add(1);
                 }
             }
+            Some(Allocation::DATA_TYPE_ID) if transfer.source().is_none() => {
+                match Allocation::decode(transfer.payload()) {
+                    Ok(request) => {
+                        let mut prefix = [0u8; 6];
+                        for (slot, byte) in prefix.iter_mut().zip(request.unique_id.as_slice()) {
+                            *slot = *byte;
+                        }
+                        let (_, count) = self.waiting.get_or_insert((UniquePrefix(prefix), 0));
+                        *count += 1;
+                    }
+                    Err(_) => {
+                        self.stats.malformed_frames = self.stats.malformed_frames.saturating_add(1);
+                    }
+                }
+            }
             _ => {
                 self.stats.unexpected_frames = self.stats.unexpected_frames.saturating_add(1);
             }
@@ -493,13 +556,17 @@ impl CanEscBridge {
             if age > self.config.stale_after_ticks {
                 self.stats.stale_ticks = self.stats.stale_ticks.saturating_add(1);
             }
-            if age > self.config.offline_after_ticks {
+            let limit_ticks = match esc.status {
+                Some(_) => self.config.offline_after_ticks,
+                None => self.config.offline_after_ticks.max(FIRST_REPORT_TICKS),
+            };
+            if age > limit_ticks {
                 self.stats.offline_mask |= 1 << motor;
                 offline.get_or_insert(BridgeError::EscOffline {
                     motor,
                     esc_index: self.config.esc_map.esc_index(motor),
                     silent_ticks: age,
-                    limit_ticks: self.config.offline_after_ticks,
+                    limit_ticks,
                 });
             }
             match &esc.status {
@@ -519,6 +586,16 @@ impl CanEscBridge {
             }
         }
         feedback.link = self.stats;
+        // What makes an ESC go silent is the better message: a node that
+        // shares our ID, or ESCs still waiting for one.
+        if self.conflict {
+            return Err(BridgeError::NodeIdConflict {
+                node_id: self.config.node_id,
+            });
+        }
+        if let Some((first, count)) = self.waiting {
+            return Err(BridgeError::WaitingForNodeId { first, count });
+        }
         match offline {
             Some(error) => Err(error),
             None => Ok(feedback),

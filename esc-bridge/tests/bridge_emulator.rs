@@ -372,3 +372,88 @@ fn emulator_configuration_is_validated() {
         assert!(error.contains(expected), "{error}");
     }
 }
+
+/// Runs the bridge against emulated ESCs until it stops, returning why.
+fn run_until_stopped(
+    emulator_config: EmulatorConfig,
+    inject: impl Fn(u64) -> Option<CanFrame>,
+) -> (u64, BridgeError) {
+    let mut bridge = CanEscBridge::new(bridge_config(EscMap::IDENTITY));
+    let (mut bridge_end, mut esc_end) = LoopbackBus::pair();
+    let mut emulator = EscEmulator::new(emulator_config).expect("emulator");
+    for tick in 0..5000u64 {
+        for frame in bridge
+            .command_frames(&command(tick, [HOVER; 4]))
+            .expect("frames")
+            .iter()
+        {
+            bridge_end.send(frame).expect("send");
+        }
+        while let Some(received) = esc_end.receive(Duration::ZERO).expect("rx") {
+            emulator.accept(&received, tick, tick * 1000);
+        }
+        emulator
+            .step(tick, &mut |frame: &CanFrame| {
+                esc_end.send(frame).expect("send")
+            })
+            .expect("step");
+        if let Some(frame) = inject(tick) {
+            esc_end.send(&frame).expect("send");
+        }
+        while let Some(received) = bridge_end.receive(Duration::ZERO).expect("rx") {
+            bridge.accept(&received, tick, tick * 1000);
+        }
+        if let Err(stop) = bridge.feedback(tick) {
+            return (tick, stop);
+        }
+    }
+    panic!("the bridge never stopped");
+}
+
+#[test]
+fn escs_waiting_for_a_node_id_stop_the_run_naming_them_not_as_offline() {
+    let mut config = emulator_config();
+    config.dynamic_node_ids = true;
+    let (tick, error) = run_until_stopped(config, |_| None);
+    match error {
+        BridgeError::WaitingForNodeId { first, count } => {
+            assert_eq!(first.to_string(), "717561647269");
+            assert!(count >= 1);
+        }
+        other => panic!("{other}"),
+    }
+    // At the first request (600..=1000 ms), long before "offline" (250).
+    assert!((600..=1001).contains(&tick), "stopped at tick {tick}");
+    assert!(
+        error
+            .to_string()
+            .contains("waits for one and ignores commands"),
+        "{error}"
+    );
+}
+
+#[test]
+fn a_node_with_the_bridges_node_id_stops_the_run() {
+    let (tick, error) = run_until_stopped(emulator_config(), |tick| {
+        // At tick 50 a NodeStatus from node 10, the bridge's own ID.
+        (tick == 50).then(|| {
+            let status = esc_bridge::dronecan::NodeStatus {
+                uptime_s: 1,
+                health: esc_bridge::dronecan::NodeHealth::Ok,
+                mode: esc_bridge::dronecan::NodeMode::Operational,
+                sub_mode: 0,
+                vendor_specific_status_code: 0,
+            };
+            Transmitter::new(NodeId::new(10).unwrap())
+                .broadcast(&status, Priority::LOW)
+                .unwrap()
+                .as_slice()[0]
+        })
+    });
+    assert_eq!(tick, 50);
+    assert!(matches!(error, BridgeError::NodeIdConflict { node_id } if node_id.get() == 10));
+    assert!(
+        error.to_string().contains("uses node ID 10, the bridge's"),
+        "{error}"
+    );
+}

@@ -507,3 +507,37 @@ fn issue_15_bench_bring_up_four_escs_out_of_the_box_get_ids_and_indices() {
     }
     let _ = std::fs::remove_dir_all(dir);
 }
+
+#[test]
+fn issue_15_a_run_on_escs_still_waiting_for_an_id_stops_naming_them_not_offline() {
+    let _serial = serial();
+    require_bus();
+    let dir = scratch_dir("vcan-waiting-run");
+    let _escs = start_dynamic_emulator(&dir, "esc-sim", 4, 20, &dir.join("state.toml"));
+    let rig_id = rig_tests::unique_rig_id("vcan_waiting");
+    let output = rig_tests::rig_run(
+        &scenario_path("hover-pulse"),
+        &dir.join("run"),
+        &rig_id,
+        &[
+            "--mode",
+            "realtime",
+            "--can",
+            &interface(),
+            "--no-esc-sim",
+            "--duration-s",
+            "5",
+            "--ready-timeout-s",
+            "25",
+        ],
+    );
+    rig_tests::remove_rig_files(&rig_id);
+    let stderr = String::from_utf8_lossy(&output.stderr);
+    assert_eq!(output.status.code(), Some(4), "{stderr}");
+    assert!(
+        stderr.contains("a node without a node ID (unique ID starting 717561647269) waits for one"),
+        "{stderr}"
+    );
+    assert!(!stderr.contains("offline"), "{stderr}");
+    let _ = std::fs::remove_dir_all(dir);
+}
