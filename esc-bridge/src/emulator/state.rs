@@ -55,17 +55,6 @@ pub enum StateError {
     },
 }
 
-fn parse_unique_id(text: &str) -> Option<UniqueId> {
-    if text.len() != 32 || !text.is_ascii() {
-        return None;
-    }
-    let mut id = [0u8; 16];
-    for (index, byte) in id.iter_mut().enumerate() {
-        *byte = u8::from_str_radix(text.get(2 * index..2 * index + 2)?, 16).ok()?;
-    }
-    Some(id)
-}
-
 impl EmulatorState {
     /// Reads the state file's text into parameters by unique ID.
     pub fn parse(text: &str) -> Result<Vec<(UniqueId, SavedParams)>, StateError> {
@@ -75,7 +64,7 @@ impl EmulatorState {
             .esc
             .iter()
             .map(|esc| {
-                let unique_id = parse_unique_id(&esc.unique_id)
+                let unique_id = HexId::parse(&esc.unique_id)
                     .ok_or_else(|| StateError::UniqueId(esc.unique_id.clone()))?;
                 let range = |what, value, allowed| StateError::Range {
                     unique_id: esc.unique_id.clone(),

@@ -62,6 +62,13 @@ impl fmt::Display for HexId {
     }
 }
 
+impl HexId {
+    /// Reads 32 hex digits (either case) back into a unique ID.
+    pub fn parse(text: &str) -> Option<UniqueId> {
+        parse_hex_id(text)
+    }
+}
+
 fn parse_hex_id(text: &str) -> Option<UniqueId> {
     if text.len() != 32 || !text.is_ascii() {
         return None;
