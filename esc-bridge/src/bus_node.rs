@@ -22,6 +22,7 @@ use crate::dronecan::{
     Transmitter, UniqueId,
 };
 use crate::link::{CanBus, LinkError, Received};
+use crate::state_file::{read_if_present, write_whole};
 
 /// Priority of our NodeStatus (libcanard's lowest-but-one, as AP_Periph).
 const NODE_STATUS_PRIORITY: Priority = Priority::LOW;
@@ -87,31 +88,22 @@ pub enum LoadTableError {
 
 /// Reads a table file; a missing file is an empty table (the first run).
 pub fn load_table(path: &Path) -> Result<AllocationTable, LoadTableError> {
-    match std::fs::read_to_string(path) {
-        Ok(text) => AllocationTable::parse(&text).map_err(|source| LoadTableError::Parse {
+    let text = read_if_present(path).map_err(|source| LoadTableError::Read {
+        path: path.to_path_buf(),
+        source,
+    })?;
+    match text {
+        Some(text) => AllocationTable::parse(&text).map_err(|source| LoadTableError::Parse {
             path: path.to_path_buf(),
             source,
         }),
-        Err(error) if error.kind() == std::io::ErrorKind::NotFound => {
-            Ok(AllocationTable::default())
-        }
-        Err(source) => Err(LoadTableError::Read {
-            path: path.to_path_buf(),
-            source,
-        }),
+        None => Ok(AllocationTable::default()),
     }
 }
 
-/// Writes a table file whole: a temporary file beside it, then a rename,
-/// so a crash leaves the old table or the new one, never half of one.
+/// Writes a table file whole ([`write_whole`]).
 pub fn save_table(path: &Path, table: &AllocationTable) -> std::io::Result<()> {
-    if let Some(folder) = path.parent().filter(|p| !p.as_os_str().is_empty()) {
-        std::fs::create_dir_all(folder)?;
-    }
-    let mut temporary = path.as_os_str().to_owned();
-    temporary.push(".tmp");
-    std::fs::write(&temporary, table.to_text())?;
-    std::fs::rename(&temporary, path)
+    write_whole(path, &table.to_text())
 }
 
 /// A 16-byte unique ID for one of our nodes on this machine: a hash of the

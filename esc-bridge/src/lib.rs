@@ -14,6 +14,7 @@
 //!   GetNodeInfo, the allocation server) around the node services.
 //! - [`busload`]: bit times per frame and bus load of a frame log.
 //! - [`setup`]: the resolved configuration the `esc-bridge` process gets.
+//! - [`state_file`]: the small files kept between runs, written whole.
 
 #![warn(missing_docs)]
 
@@ -26,6 +27,7 @@ pub mod link;
 pub mod setup;
 pub mod sim;
 pub mod socketcan_bus;
+pub mod state_file;
 
 pub use sim::{
     MotorParams, RAW_COMMAND_MAX, SimEscBank, raw_to_speed, rpm_to_speed, speed_to_raw,

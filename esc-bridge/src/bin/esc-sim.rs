@@ -34,6 +34,7 @@ use esc_bridge::emulator::{
 use esc_bridge::link::{CanBus, LinkError, LoggedBus};
 use esc_bridge::setup::{EmulatorSetup, EmulatorSetupError};
 use esc_bridge::socketcan_bus::SocketCanBus;
+use esc_bridge::state_file::{read_if_present, write_whole};
 use rig_ipc::handover;
 use rig_ipc::process::{ArgsError, ProcessArgs, error_line, exit};
 use rig_ipc::realtime::{self, Pacer, RealtimeError};
@@ -92,20 +93,20 @@ enum ServeError {
 /// The parameters saved by an earlier run; none when the file does not
 /// exist yet.
 fn read_state(path: &Path) -> Result<Vec<(UniqueId, SavedParams)>, StartError> {
-    match std::fs::read_to_string(path) {
-        Ok(text) => EmulatorState::parse(&text).map_err(|source| StartError::State {
-            path: path.to_path_buf(),
-            source,
-        }),
-        Err(error) if error.kind() == std::io::ErrorKind::NotFound => Ok(Vec::new()),
-        Err(source) => Err(StartError::ReadState {
-            path: path.to_path_buf(),
-            source,
-        }),
-    }
+    let text = read_if_present(path).map_err(|source| StartError::ReadState {
+        path: path.to_path_buf(),
+        source,
+    })?;
+    let Some(text) = text else {
+        return Ok(Vec::new());
+    };
+    EmulatorState::parse(&text).map_err(|source| StartError::State {
+        path: path.to_path_buf(),
+        source,
+    })
 }
 
-/// Writes the ESCs' parameters whole (temporary file, then rename).
+/// Writes the ESCs' parameters whole.
 fn write_state(path: &Path, emulator: &EscEmulator) -> Result<(), ServeError> {
     let failed = |source| ServeError::WriteState {
         path: path.to_path_buf(),
@@ -113,10 +114,7 @@ fn write_state(path: &Path, emulator: &EscEmulator) -> Result<(), ServeError> {
     };
     let text = EmulatorState::to_toml(emulator.nodes().map(|(id, _, params)| (id, params)))
         .map_err(|error| failed(std::io::Error::other(error)))?;
-    let mut temporary = path.as_os_str().to_owned();
-    temporary.push(".tmp");
-    std::fs::write(&temporary, text).map_err(failed)?;
-    std::fs::rename(&temporary, path).map_err(failed)
+    write_whole(path, &text).map_err(failed)
 }
 
 /// Why `esc-sim` did not start.

@@ -43,6 +43,7 @@ pub mod node;
 mod param;
 mod protocol;
 mod reassembly;
+mod received;
 mod transport;
 
 pub use bits::{BitReader, BitWriter};
@@ -65,7 +66,8 @@ pub use protocol::{
     Allocation, BoundedBytes, GetNodeInfoRequest, GetNodeInfoResponse, HardwareVersion,
     SoftwareVersion, UniqueId,
 };
-pub use reassembly::{ReceivedTransfer, Receiver, ReceiverConfigError, RxError};
+pub use reassembly::Receiver;
+pub use received::{ReceivedTransfer, ReceiverConfigError, RxError};
 pub use transport::{
     MAX_RECEIVED_DATA_TYPES, MAX_TRANSFER_FRAMES, MAX_TRANSFER_PAYLOAD_BYTES, RX_SLOT_COUNT,
     TRANSFER_ID_TIMEOUT_US, TRANSMITTER_CAPACITY, TransferFrames, Transmitter, encode_anonymous,

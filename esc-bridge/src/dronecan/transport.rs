@@ -404,7 +404,8 @@ mod tests {
     };
     use super::*;
     use crate::dronecan::DecodeError;
-    use crate::dronecan::reassembly::{ReceivedTransfer, Receiver, ReceiverConfigError, RxError};
+    use crate::dronecan::reassembly::Receiver;
+    use crate::dronecan::received::{ReceivedTransfer, ReceiverConfigError, RxError};
 
     use rig_msgs::noise::SplitMix64;
 

@@ -101,7 +101,7 @@ pub fn execute(args: CanScanArgs) -> Result<(), Failure> {
     };
     let bus = SocketCanBus::open(&args.interface).map_err(|e| failed(e.into()))?;
     let own = super::own_node(node_id, "can-scan")?;
-    match node_allocator_path(&allocator) {
+    match allocator.as_ref().map(|setup| setup.path.as_path()) {
         Some(path) => eprintln!(
             "can-scan: listening on {} as node {node_id} for {} s, allocator on (table {})",
             args.interface,
@@ -188,10 +188,6 @@ pub fn execute(args: CanScanArgs) -> Result<(), Failure> {
         print_report(&report);
     }
     Ok(())
-}
-
-fn node_allocator_path(setup: &Option<AllocatorSetup>) -> Option<&std::path::Path> {
-    setup.as_ref().map(|setup| setup.path.as_path())
 }
 
 fn optional<T: std::fmt::Display>(value: Option<T>) -> String {

@@ -19,7 +19,7 @@ use crate::dronecan::{
     RawCommand, ReceivedTransfer, ServicePayload, TransferId,
 };
 
-use super::table::HexId;
+use super::table::{HexBytes, HexId};
 
 /// How often a node is asked GetNodeInfo before it is reported without.
 pub const INFO_ATTEMPTS: u8 = 3;
@@ -300,7 +300,7 @@ impl Census {
             waiting_for_id: self
                 .waiting
                 .keys()
-                .map(|prefix| prefix.iter().map(|byte| format!("{byte:02x}")).collect())
+                .map(|prefix| HexBytes(prefix).to_string())
                 .collect(),
         }
     }

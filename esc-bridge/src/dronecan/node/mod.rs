@@ -17,7 +17,7 @@ pub use allocator::{
 };
 pub use census::{Census, CensusReport, EscReport, NodeReport};
 pub use own::{NodeIdConflict, OwnNode};
-pub use table::{AllocationTable, HexId, TableError};
+pub use table::{AllocationTable, HexBytes, HexId, TableError};
 
 #[cfg(test)]
 mod tests;

@@ -58,6 +58,17 @@ pub struct HexId(pub UniqueId);
 
 impl fmt::Display for HexId {
     fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        HexBytes(&self.0).fmt(f)
+    }
+}
+
+/// Bytes printed as lowercase hex, two digits each (unique IDs and their
+/// prefixes).
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct HexBytes<'a>(pub &'a [u8]);
+
+impl fmt::Display for HexBytes<'_> {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
         self.0.iter().try_for_each(|byte| write!(f, "{byte:02x}"))
     }
 }
