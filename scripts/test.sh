@@ -93,7 +93,14 @@ cargo build --release --workspace || build_ok=0
 if [ "$build_ok" = 1 ]; then
     cargo test --workspace --release --no-run >"$logs/test-build.log" 2>&1 || build_ok=0
     cat "$logs/test-build.log" >&2
-    rebuilt=$(grep -E '^ *Compiling ' "$logs/test-build.log" | grep -vF "($PWD/" || true)
+    # What only the tests use compiles here once on a fresh machine:
+    # criterion, and crates it shares with build scripts and proc-macros
+    # (those are built for the host, apart). What must not compile here is
+    # a crate of the normal dependency tree: the build above built it.
+    normal_tree=$(cargo tree --workspace -e normal,no-proc-macro --prefix none -f '{p}' 2>/dev/null |
+        awk '{print $1 " " $2}' | sort -u)
+    rebuilt=$(grep -E '^ *Compiling ' "$logs/test-build.log" | grep -vF "($PWD/" |
+        awk '{print $2 " " $3}' | sort -u | comm -12 - <(echo "$normal_tree") || true)
     if [ -n "$rebuilt" ]; then
         echo "error: the test build compiled again dependencies that \`cargo build --release --workspace\` built:" >&2
         echo "$rebuilt" >&2

@@ -11,8 +11,10 @@
 //!   answers and reports each ESC's age; an ESC silent for
 //!   `--esc-offline-ms` stops the run.
 //!
-//! On every way out — done, stopped, any failure — it commands zero once and
-//! then stops sending, so the ESCs' own command timeout fires as well.
+//! Every way out — done, stopped by the launcher, any failure, SIGTERM or
+//! SIGINT, the launcher's death (the kernel sends SIGTERM) — ends in the
+//! stop sequence: zero throttle for at least 300 ms at 1 kHz, then
+//! ArmingStatus DISARMED and SafetyState SAFETY_ON.
 
 use std::fs::File;
 use std::io::BufWriter;
@@ -47,6 +49,13 @@ const ROLE: ProcessRole = ProcessRole::EscBridge;
 const RECEIVE_SLICE: Duration = Duration::from_millis(20);
 
 fn main() -> std::process::ExitCode {
+    // Before anything else: from here on a SIGTERM, or the launcher's death,
+    // leaves through the stop sequence instead of killing the bridge where
+    // it stands.
+    if let Err(error) = rig_ipc::signals::catch_stop_signals(true) {
+        eprintln!("{}: error: {error}", ROLE.name());
+        return std::process::ExitCode::from(rig_ipc::process::exit::FAILED);
+    }
     run_process(ROLE, setup, tick_loop)
 }
 
@@ -158,6 +167,7 @@ fn bridge_config(setup: &EscSetup, can: &CanSetup) -> Result<BridgeConfig, Proce
         initial_speed_rad_s: setup.initial_speed_rad_s,
         stale_after_ticks: ticks(can.esc_stale_ms),
         offline_after_ticks: ticks(can.esc_offline_ms),
+        limits: can.throttle,
     })
 }
 
@@ -256,7 +266,7 @@ fn tick_loop(
         } => {
             let bus = port.bus();
             // The one place the mode is looked at: the loop is built for it.
-            let outcome = match run.mode {
+            let outcome = arm(bus, bridge).and_then(|()| match run.mode {
                 RunMode::Lockstep => can_ticks(
                     shell,
                     run,
@@ -275,8 +285,8 @@ fn tick_loop(
                     bus,
                     bridge,
                 ),
-            };
-            failsafe(bus, bridge);
+            });
+            stop_sequence(bus, bridge);
             port.finish_log();
             let stats = bridge.stats();
             eprintln!(
@@ -366,34 +376,82 @@ fn answer(
     command: &MotorCommand,
 ) -> Result<EscFeedback, ProcessError> {
     let tick = command.stamp.tick;
-    let frames = bridge.command_frames(command).map_err(bridge_error(tick))?;
-    for frame in frames.iter() {
-        if let Err(error) = bus.send(frame) {
-            bridge.send_failed();
-            return Err(link_error(tick)(error));
-        }
-        bridge.sent(1);
+    if let Some(signal) = rig_ipc::signals::received() {
+        return Err(ProcessError::Signal { signal });
     }
+    let frames = bridge.command_frames(command).map_err(bridge_error(tick))?;
+    send_all(bus, bridge, &frames).map_err(link_error(tick))?;
     pacing.collect_telemetry(&mut CanTelemetry { bus, bridge, tick }, timeout)?;
     bridge.rx_overflowed(bus.rx_overflow_frames());
     bridge.feedback(tick).map_err(bridge_error(tick))
 }
 
-/// Commands zero once; errors are reported, not retried (the ESCs' own
-/// timeout covers a bridge that cannot send any more).
-fn failsafe(bus: &mut dyn CanBus, bridge: &mut CanEscBridge) {
-    eprintln!("esc-bridge: commanding zero");
-    match bridge.zero_command_frames() {
-        Ok(frames) => {
-            for frame in frames.iter() {
-                if let Err(error) = bus.send(frame) {
-                    bridge.send_failed();
-                    eprintln!("esc-bridge: error: cannot send the zero command: {error}");
-                    return;
-                }
-                bridge.sent(1);
+/// Sends a batch in order; the first refused frame ends it.
+fn send_all(
+    bus: &mut dyn CanBus,
+    bridge: &mut CanEscBridge,
+    frames: &esc_bridge::bridge::FrameBatch,
+) -> Result<(), esc_bridge::link::LinkError> {
+    for frame in frames.iter() {
+        if let Err(error) = bus.send(frame) {
+            bridge.send_failed();
+            return Err(error);
+        }
+        bridge.sent(1);
+    }
+    Ok(())
+}
+
+/// Arms the ESCs before the first command.
+fn arm(bus: &mut dyn CanBus, bridge: &mut CanEscBridge) -> Result<(), ProcessError> {
+    let frames = bridge.arm_frames().map_err(bridge_error(0))?;
+    send_all(bus, bridge, &frames).map_err(link_error(0))
+}
+
+fn monotonic_us() -> u64 {
+    realtime::monotonic_now_ns() / 1000
+}
+
+/// The stop sequence (zero for at least 300 ms, then disarm), bounded:
+/// every step is sent even when one is refused (a bus that is down may come
+/// back), and the whole takes [`esc_bridge::bridge::STOP_SEQUENCE_US`] plus
+/// the host's lateness. Received frames are drained meanwhile.
+fn stop_sequence(bus: &mut dyn CanBus, bridge: &mut CanEscBridge) {
+    eprintln!("esc-bridge: commanding zero for 300 ms, then disarming");
+    let mut refused = 0u64;
+    loop {
+        let step = match bridge.stop_frames(monotonic_us()) {
+            Ok(Some(step)) => step,
+            Ok(None) => break,
+            Err(error) => {
+                eprintln!("esc-bridge: error: cannot encode the stop sequence: {error}");
+                return;
+            }
+        };
+        let (frames, next_us) = step;
+        if let Err(error) = send_all(bus, bridge, &frames) {
+            if refused == 0 {
+                eprintln!("esc-bridge: error: the stop sequence cannot be sent: {error}");
+            }
+            refused += 1;
+        }
+        // Wait for the next step, draining what arrives.
+        loop {
+            let now_us = monotonic_us();
+            if now_us >= next_us {
+                break;
+            }
+            let wait = Duration::from_micros(next_us - now_us);
+            if bus.receive(wait).is_err() {
+                std::thread::sleep(wait);
             }
         }
-        Err(error) => eprintln!("esc-bridge: error: cannot encode the zero command: {error}"),
+    }
+    if refused == 0 {
+        eprintln!("esc-bridge: ESCs disarmed");
+    } else {
+        eprintln!(
+            "esc-bridge: error: {refused} steps of the stop sequence were refused by the bus; the ESCs' own command timeout is what stops them"
+        );
     }
 }

@@ -8,7 +8,7 @@ use serde::{Deserialize, Deserializer, Serialize, Serializer};
 
 use rig_msgs::{RunMode, TICK_PERIOD_NS, TICK_PERIOD_S};
 
-use crate::bridge::EscMap;
+use crate::bridge::{EscMap, ThrottleLimits};
 use crate::emulator::{EmulatorConfig, EmulatorConfigError, EscEmulator};
 use crate::sim::MotorParams;
 
@@ -45,6 +45,8 @@ pub struct CanSetup {
     /// Realtime: an ESC silent this long is offline and the run stops, ms of
     /// simulated time.
     pub esc_offline_ms: u64,
+    /// The throttle cap and slew limit every RawCommand passes.
+    pub throttle: ThrottleLimits,
 }
 
 /// `esc_map = "0,1,2,3"`, as on the command line.

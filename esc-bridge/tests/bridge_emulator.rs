@@ -4,8 +4,14 @@
 
 use std::time::Duration;
 
-use esc_bridge::bridge::{BridgeConfig, BridgeError, CanEscBridge, EscMap, EscMapError};
-use esc_bridge::dronecan::{CanFrame, EscStatus, NodeId, Priority, Transmitter};
+use esc_bridge::bridge::{
+    BridgeConfig, BridgeError, CanEscBridge, EscMap, EscMapError, MAX_THROTTLE_SLEW_PER_S,
+    ThrottleLimits, ZERO_HOLD_US,
+};
+use esc_bridge::dronecan::{
+    ArmingStatus, CanFrame, EscStatus, Message, NodeId, NodeStatus, Priority, RawCommand, Receiver,
+    SafetyState, Transmitter,
+};
 use esc_bridge::emulator::{EmulatorConfig, EscEmulator, Event};
 use esc_bridge::link::{CanBus, ForeignFrame, LoopbackBus, Received};
 use esc_bridge::{MotorParams, SimEscBank};
@@ -27,6 +33,12 @@ fn bridge_config(esc_map: EscMap) -> BridgeConfig {
         initial_speed_rad_s: HOVER,
         stale_after_ticks: 30,
         offline_after_ticks: 250,
+        // The simulated bank has no throttle limits: 100 % per tick never
+        // binds, so the two can be compared bit for bit.
+        limits: ThrottleLimits {
+            cap: 1.0,
+            slew_per_s: MAX_THROTTLE_SLEW_PER_S,
+        },
     }
 }
 
@@ -456,4 +468,197 @@ fn a_node_with_the_bridges_node_id_stops_the_run() {
         error.to_string().contains("uses node ID 10, the bridge's"),
         "{error}"
     );
+}
+
+/// What a bridge batch carries, decoded: RawCommand slots, ArmingStatus
+/// and SafetyState values, in order.
+#[derive(Debug, PartialEq)]
+enum Sent {
+    Raw(Vec<i16>),
+    Arming(u8),
+    Safety(u8),
+}
+
+fn decode_sent(receiver: &mut Receiver, frames: &[CanFrame]) -> Vec<Sent> {
+    let mut sent = Vec::new();
+    for frame in frames {
+        let Some(transfer) = receiver.accept(frame, 0).expect("well-formed") else {
+            continue;
+        };
+        let payload = transfer.payload();
+        sent.push(match transfer.data_type_id() {
+            Some(RawCommand::DATA_TYPE_ID) => Sent::Raw(
+                RawCommand::decode(payload)
+                    .expect("raw")
+                    .commands()
+                    .to_vec(),
+            ),
+            Some(ArmingStatus::DATA_TYPE_ID) => {
+                Sent::Arming(ArmingStatus::decode(payload).expect("arming").status)
+            }
+            Some(SafetyState::DATA_TYPE_ID) => {
+                Sent::Safety(SafetyState::decode(payload).expect("safety").status)
+            }
+            _ => continue,
+        });
+    }
+    sent
+}
+
+fn listener() -> Receiver {
+    Receiver::new(&[
+        (RawCommand::DATA_TYPE_ID, RawCommand::SIGNATURE),
+        (ArmingStatus::DATA_TYPE_ID, ArmingStatus::SIGNATURE),
+        (SafetyState::DATA_TYPE_ID, SafetyState::SIGNATURE),
+        (NodeStatus::DATA_TYPE_ID, NodeStatus::SIGNATURE),
+    ])
+}
+
+#[test]
+fn throttle_is_capped_and_slewed_from_the_initial_throttle_and_zero_passes_at_once() {
+    let limits = ThrottleLimits {
+        cap: 0.6,
+        slew_per_s: 10.0,
+    };
+    let mut bridge = CanEscBridge::new(BridgeConfig {
+        limits,
+        ..bridge_config(EscMap::IDENTITY)
+    });
+    let mut receiver = listener();
+    let cap_raw = (0.6 * 8191.0_f64).round() as i16;
+    let step_raw = (10.0 * DT * 8191.0_f64).round() as i16;
+    // The limiter starts at the hover throttle, where the motors spin at
+    // tick 0 (405 of 1000 rad/s).
+    let mut previous = (HOVER / MOTOR.max_speed_rad_s * 8191.0).round() as i16;
+    let mut saw_cap = false;
+    for tick in 0..2000 {
+        let frames: Vec<CanFrame> = bridge
+            .command_frames(&command(tick, speeds(tick)))
+            .expect("frames")
+            .iter()
+            .copied()
+            .collect();
+        let raw: Vec<Vec<i16>> = decode_sent(&mut receiver, &frames)
+            .into_iter()
+            .filter_map(|sent| match sent {
+                Sent::Raw(raw) => Some(raw),
+                _ => None,
+            })
+            .collect();
+        assert_eq!(raw.len(), 1, "tick {tick}: one RawCommand");
+        let value = raw[0][0];
+        assert!(value <= cap_raw, "tick {tick}: {value} above the cap");
+        assert!(
+            value == 0 || (value - previous).abs() <= step_raw,
+            "tick {tick}: {previous} → {value}"
+        );
+        saw_cap |= value == cap_raw;
+        previous = value;
+        // Motor 2 is commanded zero for 10 ticks in 97: zero at once.
+        if tick % 97 < 10 {
+            assert_eq!(raw[0][1], 0, "tick {tick}");
+        }
+    }
+    assert!(saw_cap, "the sine reaches the cap");
+}
+
+#[test]
+fn arming_goes_out_before_the_first_command_and_raw_command_leads_every_tick() {
+    let mut bridge = CanEscBridge::new(bridge_config(EscMap::IDENTITY));
+    let mut receiver = listener();
+    let armed: Vec<CanFrame> = bridge.arm_frames().expect("arm").iter().copied().collect();
+    assert_eq!(
+        decode_sent(&mut receiver, &armed),
+        vec![
+            Sent::Safety(SafetyState::SAFETY_OFF),
+            Sent::Arming(ArmingStatus::FULLY_ARMED)
+        ]
+    );
+    for tick in 0..300 {
+        let frames: Vec<CanFrame> = bridge
+            .command_frames(&command(tick, [HOVER; 4]))
+            .expect("frames")
+            .iter()
+            .copied()
+            .collect();
+        let sent = decode_sent(&mut receiver, &frames);
+        assert!(matches!(sent[0], Sent::Raw(_)), "tick {tick}: {sent:?}");
+        // Re-armed at 10 Hz, after the command.
+        let rearmed = sent.contains(&Sent::Arming(ArmingStatus::FULLY_ARMED));
+        assert_eq!(rearmed, tick > 0 && tick % 100 == 0, "tick {tick}");
+    }
+}
+
+#[test]
+fn the_stop_sequence_holds_zero_then_disarms_the_emulated_escs_and_nothing_spins_after() {
+    let (mut bridge_end, mut esc_end) = LoopbackBus::pair();
+    let mut bridge = CanEscBridge::new(bridge_config(EscMap::IDENTITY));
+    let mut emulator = EscEmulator::new(emulator_config()).expect("emulator");
+    let mut receiver = listener();
+    let mut deliver = |emulator: &mut EscEmulator, frames: &[CanFrame], tick: u64| {
+        for frame in frames {
+            bridge_end.send(frame).expect("send");
+        }
+        while let Some(received) = esc_end.receive(Duration::ZERO).expect("rx") {
+            emulator.accept(&received, tick, tick * 1000);
+        }
+        emulator.step(tick, &mut |_: &CanFrame| {}).expect("step");
+    };
+    let armed: Vec<CanFrame> = bridge.arm_frames().expect("arm").iter().copied().collect();
+    deliver(&mut emulator, &armed, 0);
+    for tick in 0..200 {
+        let frames: Vec<CanFrame> = bridge
+            .command_frames(&command(tick, [700.0; 4]))
+            .expect("frames")
+            .iter()
+            .copied()
+            .collect();
+        deliver(&mut emulator, &frames, tick);
+    }
+    // Let the emulator see each step at the 1 kHz the shell sends it; its
+    // clock is the bridge's here.
+    let mut zeros_at = Vec::new();
+    let mut disarms = 0;
+    let mut now_us = 200_000;
+    let mut armed_during_zeros = true;
+    while let Some((batch, next_us)) = bridge.stop_frames(now_us).expect("stop") {
+        let frames: Vec<CanFrame> = batch.iter().copied().collect();
+        let tick = now_us / 1000;
+        for sent in decode_sent(&mut receiver, &frames) {
+            match sent {
+                Sent::Raw(raw) => {
+                    assert_eq!(raw, vec![0; 4]);
+                    assert_eq!(disarms, 0, "a zero after the disarm");
+                    zeros_at.push(now_us);
+                    armed_during_zeros &= emulator.is_armed();
+                }
+                Sent::Arming(status) => {
+                    assert_eq!(status, ArmingStatus::DISARMED);
+                    disarms += 1;
+                }
+                Sent::Safety(status) => assert_eq!(status, SafetyState::SAFETY_ON),
+            }
+        }
+        deliver(&mut emulator, &frames, tick);
+        now_us = next_us;
+    }
+    assert!(armed_during_zeros, "zeros come before the disarm");
+    assert!(zeros_at.last().unwrap() - zeros_at[0] >= ZERO_HOLD_US);
+    assert_eq!(disarms, 3);
+    assert!(!emulator.is_armed(), "disarmed");
+    assert!(
+        !emulator.is_timed_out(),
+        "stopped by zeros, not by the timeout"
+    );
+    // Spinning down from 700 rad/s with τ = 20 ms: ~0 after 300 ms.
+    let speed = emulator.mean_speeds_rad_s().next().expect("esc");
+    assert!(speed < 700.0 * (-15.0_f64).exp() + 1e-9, "{speed}");
+    // A command after the stop sends nothing at all.
+    assert!(
+        bridge
+            .command_frames(&command(999, [900.0; 4]))
+            .expect("frames")
+            .is_empty()
+    );
+    assert!(bridge.arm_frames().expect("arm").is_empty());
 }

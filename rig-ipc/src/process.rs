@@ -97,6 +97,13 @@ pub enum ProcessError {
     /// The launcher sent `Stop`.
     #[error("stopped by the launcher")]
     Stopped,
+    /// A stop signal arrived ([`crate::signals`]): someone stopped this
+    /// process, or its launcher died.
+    #[error("stopped by {} (the launcher died, or the process was told to stop)", crate::signals::name(*signal))]
+    Signal {
+        /// The signal number.
+        signal: i32,
+    },
     /// Every tick was done, but the launcher never released the rig.
     #[error(
         "done, but the launcher did not release the rig within {waited_ms} ms (exiting anyway)"
@@ -288,6 +295,15 @@ where
             TimingReport::default(),
             None,
         ),
+        Err(error @ ProcessError::Signal { .. }) => {
+            eprintln!("{}: {error}", role.name());
+            (
+                ProcessState::Stopped,
+                exit::STOPPED,
+                TimingReport::default(),
+                None,
+            )
+        }
         Err(error) => (
             ProcessState::Failed,
             exit::FAILED,

@@ -110,6 +110,9 @@ impl Shell {
     pub fn await_start(&self) -> Result<RunControl, ProcessError> {
         let deadline = Instant::now() + START_TIMEOUT;
         loop {
+            if let Some(signal) = crate::signals::received() {
+                return Err(ProcessError::Signal { signal });
+            }
             if let Some(control) = ipc::receive(&self.control, "run control")? {
                 match RunCommand::from_code(control.command)? {
                     RunCommand::Start if control.config_hash != self.config_hash => {
@@ -152,8 +155,12 @@ impl Shell {
         }
     }
 
-    /// Returns `Err(Stopped)` if the launcher asked to stop.
+    /// Returns `Err(Stopped)` if the launcher asked to stop, `Err(Signal)`
+    /// if a caught stop signal arrived ([`crate::signals`]).
     pub fn check_stop(&self) -> Result<(), ProcessError> {
+        if let Some(signal) = crate::signals::received() {
+            return Err(ProcessError::Signal { signal });
+        }
         while let Some(control) = ipc::receive(&self.control, "run control")? {
             if RunCommand::from_code(control.command)? == RunCommand::Stop {
                 return Err(ProcessError::Stopped);

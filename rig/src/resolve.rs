@@ -137,6 +137,39 @@ pub struct CanArgs {
     /// the default is much shorter.
     #[arg(long, default_value_t = 250, value_parser = clap::value_parser!(u64).range(1..=60_000))]
     pub esc_offline_ms: u64,
+    /// Highest throttle sent to the ESCs, % of full scale, (0, 100]. Below
+    /// the hover throttle the simulated vehicle cannot fly: a lower cap is
+    /// for bench tries.
+    #[arg(long, value_name = "PCT", default_value_t = 100.0 * esc_bridge::bridge::DEFAULT_THROTTLE_CAP, value_parser = parse_throttle_cap_pct)]
+    pub throttle_cap_pct: f64,
+    /// Fastest throttle change sent to the ESCs, % of full scale per second
+    /// of simulated time, (0, 100000]; 100000 (100 % per tick) never binds.
+    #[arg(long, value_name = "PCT_PER_S", default_value_t = 100.0 * esc_bridge::bridge::DEFAULT_THROTTLE_SLEW_PER_S, value_parser = parse_throttle_slew_pct_per_s)]
+    pub throttle_slew_pct_per_s: f64,
+}
+
+fn parse_throttle_cap_pct(text: &str) -> Result<f64, String> {
+    let pct: f64 = text
+        .parse()
+        .map_err(|_| format!("{text:?} is not a number of %"))?;
+    let limits = esc_bridge::bridge::ThrottleLimits {
+        cap: pct / 100.0,
+        ..Default::default()
+    };
+    limits.validate().map_err(|error| error.to_string())?;
+    Ok(pct)
+}
+
+fn parse_throttle_slew_pct_per_s(text: &str) -> Result<f64, String> {
+    let pct_per_s: f64 = text
+        .parse()
+        .map_err(|_| format!("{text:?} is not a number of %/s"))?;
+    let limits = esc_bridge::bridge::ThrottleLimits {
+        slew_per_s: pct_per_s / 100.0,
+        ..Default::default()
+    };
+    limits.validate().map_err(|error| error.to_string())?;
+    Ok(pct_per_s)
 }
 
 fn parse_esc_map(text: &str) -> Result<esc_bridge::bridge::EscMap, String> {
@@ -154,6 +187,10 @@ impl CanArgs {
             node_id: self.node_id,
             esc_stale_ms: self.esc_stale_ms,
             esc_offline_ms: self.esc_offline_ms,
+            throttle: esc_bridge::bridge::ThrottleLimits {
+                cap: self.throttle_cap_pct / 100.0,
+                slew_per_s: self.throttle_slew_pct_per_s / 100.0,
+            },
         })
     }
 }
@@ -386,6 +423,8 @@ mod tests {
             node_id: 11,
             esc_stale_ms: 30,
             esc_offline_ms: 250,
+            throttle_cap_pct: 80.0,
+            throttle_slew_pct_per_s: 1500.0,
         };
         round_trip(
             &run,

@@ -302,6 +302,53 @@ fn real_escs_in_lockstep_or_slowed_are_refused() {
     );
 }
 
+#[test]
+fn throttle_limits_out_of_range_are_refused() {
+    let scenario = scenario_path("hover-pulse");
+    let refused = |flag: &str, value: &str, needle: &str| {
+        let output = rig(&[
+            "run",
+            scenario.to_str().unwrap(),
+            "--can",
+            "vcan0",
+            "--rig-id",
+            "throttle_refused",
+            flag,
+            value,
+        ]);
+        let stderr = String::from_utf8_lossy(&output.stderr);
+        assert_eq!(output.status.code(), Some(2), "{stderr}");
+        assert!(!stderr.contains("panicked"), "{stderr}");
+        assert!(stderr.contains(flag) && stderr.contains(needle), "{stderr}");
+    };
+    refused(
+        "--throttle-cap-pct",
+        "150",
+        "a throttle cap of 150.0 % is outside (0, 100] %",
+    );
+    refused(
+        "--throttle-cap-pct",
+        "0",
+        "a throttle cap of 0.0 % is outside (0, 100] %",
+    );
+    refused("--throttle-cap-pct", "NaN", "is outside (0, 100] %");
+    refused(
+        "--throttle-cap-pct",
+        "half",
+        "\"half\" is not a number of %",
+    );
+    refused(
+        "--throttle-slew-pct-per-s",
+        "200000",
+        "a throttle slew limit of 200000 %/s is outside (0, 100000] %/s",
+    );
+    refused(
+        "--throttle-slew-pct-per-s",
+        "0",
+        "a throttle slew limit of 0 %/s is outside (0, 100000] %/s",
+    );
+}
+
 /// A process binary started by hand gets one clear line for a missing,
 /// unreadable or foreign handover (another process's file), exit 2, and no
 /// panic; `rig run` writes a handover per process that it accepts.

@@ -35,6 +35,8 @@ fn serial() -> std::sync::MutexGuard<'static, ()> {
 
 #[path = "vcan/node_services.rs"]
 mod node_services;
+#[path = "vcan/stop.rs"]
+mod stop;
 
 fn interface() -> String {
     std::env::var("QUADRIG_CAN_IFACE").unwrap_or_else(|_| "vcan0".to_string())
@@ -162,6 +164,8 @@ const MARKER_ID: u32 = 0x1FFF_FFFF;
 /// it dropped itself (`-d`: it fell behind the bus) before each frame.
 struct Log {
     frames: Vec<CanFrame>,
+    /// Each frame's time stamp, s.
+    times_s: Vec<f64>,
     /// `dropped_before[i]`: frames candump lost just before `frames[i]`.
     dropped_before: Vec<u64>,
     /// Frames lost after the last frame of the run (reported with the
@@ -173,12 +177,41 @@ impl Log {
     fn dropped(&self) -> u64 {
         self.dropped_before.iter().sum::<u64>() + self.dropped_at_end
     }
+
+    /// Only the frames node `node` sent (the source is a CAN id's low 7
+    /// bits), each drop carried to the next frame kept: the bridge's own
+    /// transfers, without the ESCs' telemetry that a realtime log may join
+    /// mid-transfer.
+    fn sent_by(&self, node: u8) -> Log {
+        let mut kept = Log {
+            frames: Vec::new(),
+            times_s: Vec::new(),
+            dropped_before: Vec::new(),
+            dropped_at_end: self.dropped_at_end,
+        };
+        let mut pending = 0;
+        for (index, frame) in self.frames.iter().enumerate() {
+            pending += self.dropped_before[index];
+            if frame.id() & 0x7F == u32::from(node) {
+                kept.frames.push(*frame);
+                kept.times_s.push(self.times_s[index]);
+                kept.dropped_before.push(pending);
+                pending = 0;
+            }
+        }
+        kept.dropped_at_end += pending;
+        kept
+    }
 }
+
+/// The bridge's node ID in these tests (`rig run`'s default).
+const BRIDGE_NODE_ID: u8 = 10;
 
 fn read_log(path: &Path) -> Log {
     let file = std::fs::File::open(path).unwrap();
     let mut log = Log {
         frames: Vec::new(),
+        times_s: Vec::new(),
         dropped_before: Vec::new(),
         dropped_at_end: 0,
     };
@@ -195,13 +228,14 @@ fn read_log(path: &Path) -> Log {
             pending_drops += count;
             continue;
         }
-        let (_, _, frame) = parse_candump_line(&line).unwrap_or_else(|error| {
+        let (time_s, _, frame) = parse_candump_line(&line).unwrap_or_else(|error| {
             panic!("{}: bad candump line {line:?}: {error}", path.display())
         });
         if frame.id() == MARKER_ID {
             log.dropped_at_end += pending_drops;
         } else {
             log.frames.push(frame);
+            log.times_s.push(time_s);
             log.dropped_before.push(pending_drops);
         }
         pending_drops = 0;
@@ -215,6 +249,9 @@ fn read_log(path: &Path) -> Log {
 #[derive(Default)]
 struct BusCensus {
     raw_commands: Vec<Vec<i16>>,
+    /// RawCommand, ArmingStatus and SafetyState in bus order, with the
+    /// time stamp of each transfer's last frame.
+    commands: Vec<(f64, stop::Sent)>,
     status: usize,
     node_status: usize,
     safety: usize,
@@ -251,10 +288,15 @@ fn census(log: &Log) -> BusCensus {
         };
         let Some(transfer) = transfer else { continue };
         let payload = transfer.payload();
+        let time_s = log.times_s[index];
         match transfer.data_type_id() {
-            Some(RawCommand::DATA_TYPE_ID) => census
-                .raw_commands
-                .push(RawCommand::decode(payload).unwrap().commands().to_vec()),
+            Some(RawCommand::DATA_TYPE_ID) => {
+                let slots = RawCommand::decode(payload).unwrap().commands().to_vec();
+                census
+                    .commands
+                    .push((time_s, stop::Sent::Raw(slots.clone())));
+                census.raw_commands.push(slots);
+            }
             Some(EscStatus::DATA_TYPE_ID) => {
                 EscStatus::decode(payload).unwrap();
                 census.status += 1;
@@ -263,15 +305,23 @@ fn census(log: &Log) -> BusCensus {
                 NodeStatus::decode(payload).unwrap();
                 census.node_status += 1;
             }
-            Some(SafetyState::DATA_TYPE_ID) => census.safety += 1,
-            Some(ArmingStatus::DATA_TYPE_ID) => census.arming += 1,
+            Some(SafetyState::DATA_TYPE_ID) => {
+                let status = SafetyState::decode(payload).unwrap().status;
+                census.commands.push((time_s, stop::Sent::Safety(status)));
+                census.safety += 1;
+            }
+            Some(ArmingStatus::DATA_TYPE_ID) => {
+                let status = ArmingStatus::decode(payload).unwrap().status;
+                census.commands.push((time_s, stop::Sent::Arming(status)));
+                census.arming += 1;
+            }
             other => panic!("unexpected data type {other:?}"),
         }
     }
     census
 }
 
-fn lockstep_matches_run_without_can(name: &str, duration_s: &str) {
+fn lockstep_matches_run_without_can(name: &str, duration_s: &str, limits: &[&str]) {
     let _serial = serial();
     require_bus();
     let rig_id = unique_rig_id(&format!("vcan_{}", name.replace('-', "_")));
@@ -292,7 +342,10 @@ fn lockstep_matches_run_without_can(name: &str, duration_s: &str) {
             duration_s,
             "--can-log",
             bridge_log.to_str().unwrap(),
-        ],
+        ]
+        .into_iter()
+        .chain(limits.iter().copied())
+        .collect::<Vec<_>>(),
     );
     let capture = capture.finish();
     assert_success(&output, "rig run --can");
@@ -324,8 +377,10 @@ fn lockstep_matches_run_without_can(name: &str, duration_s: &str) {
         assert_eq!(link[counter].as_u64(), Some(0), "{counter}: {link}");
     }
 
-    // The bridge's --can-log: exactly one RawCommand per tick plus the final
-    // zero command, and the 4 Status answering each of the ticks'.
+    // The bridge's --can-log: exactly one RawCommand per tick, then the stop
+    // sequence (zeros for 300 ms, three disarms), and the 4 Status
+    // answering each command of the ticks (those answering the stop's
+    // zeros may come after the bridge stopped listening).
     let logged = read_log(&bridge_log);
     assert_eq!(logged.dropped(), 0);
     let census_log = census(&logged);
@@ -339,39 +394,41 @@ fn lockstep_matches_run_without_can(name: &str, duration_s: &str) {
             census.arming
         )
     };
+    let stopped = stop::stop_seen(&census_log, Some(ticks as usize));
+    stop::assert_full_stop(&stopped, "end of the run, the bridge's log");
+    let stop_zeros = stopped.zeros as u64;
     assert_eq!(
         census_log.raw_commands.len() as u64,
-        ticks + 1,
+        ticks + stop_zeros,
         "{}",
         summary(&census_log)
     );
-    assert_eq!(
-        census_log.status as u64,
-        4 * ticks,
+    assert!(
+        census_log.status as u64 >= 4 * ticks
+            && census_log.status as u64 <= 4 * (ticks + stop_zeros),
         "{}",
         summary(&census_log)
-    );
-    assert_eq!(
-        census_log.raw_commands.last().unwrap(),
-        &vec![0i16; 4],
-        "failsafe zero"
     );
     assert!(
         census_log.raw_commands[..ticks as usize]
             .iter()
             .any(|cmd| cmd.iter().all(|c| *c > 0))
     );
-    assert!(census_log.safety >= 1 && census_log.arming >= 1);
+    assert!(census_log.safety >= 2 && census_log.arming >= 2);
     assert!(census_log.node_status >= 1);
 
     // candump, an independent observer on the bus, sees only well-formed
-    // transfers: the same, plus the ESCs' answer to the zero command, minus
-    // what candump reports it dropped itself (in the emulated VM it can
-    // fall behind; each lost frame costs at most one transfer).
+    // transfers: the same, with the ESCs' answers to every zero of the stop,
+    // minus what candump reports it dropped itself (in the emulated VM it
+    // can fall behind; each lost frame costs at most one transfer).
     let census_bus = census(&capture);
     let dropped = capture.dropped();
-    let expected_commands = ticks + 1;
-    let expected_status = 4 * (ticks + 1);
+    stop::assert_stop_on_bus(
+        &stop::stop_seen(&census_bus, None),
+        "end of the run, candump",
+    );
+    let expected_commands = ticks + stop_zeros;
+    let expected_status = 4 * (ticks + stop_zeros);
     assert!(
         census_bus.raw_commands.len() as u64 + dropped >= expected_commands
             && census_bus.raw_commands.len() as u64 <= expected_commands,
@@ -418,12 +475,17 @@ fn lockstep_matches_run_without_can(name: &str, duration_s: &str) {
 
 #[test]
 fn issue_4_vcan_lockstep_hover_pulse_is_bit_identical_to_the_run_without_can() {
-    lockstep_matches_run_without_can("hover-pulse", "6");
+    // The default throttle limits never bind in hover-pulse (the largest
+    // step between two ticks is ~11 of the 164 counts allowed).
+    lockstep_matches_run_without_can("hover-pulse", "6", &[]);
 }
 
 #[test]
 fn issue_4_vcan_lockstep_helix_is_bit_identical_to_the_run_without_can() {
-    lockstep_matches_run_without_can("helix", "6");
+    // Helix's controllers step the throttle by up to 39 % in one tick, so
+    // the default slew limit binds; the run without CAN has no limit, and
+    // 100 % per tick (the largest limit) never binds.
+    lockstep_matches_run_without_can("helix", "6", &["--throttle-slew-pct-per-s", "100000"]);
 }
 
 /// Wall-clock µs per 1 ms tick in the realtime vcan tests.
@@ -561,6 +623,11 @@ fn realtime_flies(name: &str) {
         )),
         "{esc_sim}"
     );
+    // The run's end: zeros for 300 ms, then disarmed, as the ESCs saw it.
+    let bridge_log = read_log(&dir.join("bridge-can.log")).sent_by(BRIDGE_NODE_ID);
+    let stopped = stop::stop_seen(&census(&bridge_log), None);
+    stop::assert_full_stop(&stopped, &format!("{name}: end of the realtime run"));
+    assert!(esc_sim.contains("esc-sim: disarmed"), "{esc_sim}");
 }
 
 #[test]

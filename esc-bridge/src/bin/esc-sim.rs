@@ -289,6 +289,7 @@ fn run(
     let mut timeouts_reported = 0;
     let state_file = resolved.setup.state_file.as_deref();
     let mut known_ids: Vec<Option<NodeId>> = emulator.nodes().map(|(_, node, _)| node).collect();
+    let mut armed = emulator.is_armed();
     let stopping =
         || STOP.load(Ordering::SeqCst) || resolved.deadline.is_some_and(|at| Instant::now() >= at);
     while !stopping() {
@@ -336,6 +337,18 @@ fn run(
                 *known = Some(node);
                 eprintln!("esc-sim: ESC {position} got node ID {node}");
             }
+        }
+        if emulator.is_armed() != armed {
+            armed = emulator.is_armed();
+            eprintln!(
+                "esc-sim: {} at {:.3} s",
+                if armed {
+                    "armed (SafetyState SAFETY_OFF, ArmingStatus FULLY_ARMED)"
+                } else {
+                    "disarmed: motors held at zero until armed again"
+                },
+                (wall_tick() as f64) * TICK_PERIOD_S
+            );
         }
         let timeouts = emulator.stats().command_timeouts;
         if timeouts > timeouts_reported {

@@ -11,6 +11,11 @@
 //! `uavcan.equipment.safety.ArmingStatus` = FULLY_ARMED at 10 Hz, the first
 //! time before the first command.
 //!
+//! Every throttle passes the [`Limiter`] (a cap and a slew limit) before it
+//! is sent. Every way out of a run ends in the [`StopSequence`]: zero
+//! throttle for at least 300 ms, then ArmingStatus DISARMED and SafetyState
+//! SAFETY_ON.
+//!
 //! Telemetry is matched by `esc.Status.esc_index` (the RawCommand slot the
 //! ESC is configured for), never by node id, as ArduPilot and PX4 do.
 //! An ESC whose telemetry is older than `stale_after_ticks` counts a stale
@@ -27,8 +32,18 @@ use crate::link::Received;
 use crate::sim::{rpm_to_speed, speed_to_raw};
 
 mod esc_map;
+mod limits;
+mod stop;
 
 pub use esc_map::{EscMap, EscMapError, MAX_ESC_INDEX};
+pub use limits::{
+    DEFAULT_THROTTLE_CAP, DEFAULT_THROTTLE_SLEW_PER_S, Limiter, MAX_THROTTLE_SLEW_PER_S,
+    ThrottleLimits, ThrottleLimitsError,
+};
+pub use stop::{
+    DISARM_PERIOD_US, DISARM_REPEATS, MIN_ZERO_US, STOP_SEQUENCE_US, StopSequence, StopStep,
+    ZERO_HOLD_US, ZERO_PERIOD_US,
+};
 
 /// An ESC that has never reported gets this long, ticks, before it counts
 /// as offline: an ESC still waiting for a node ID sends an allocation
@@ -52,6 +67,10 @@ pub struct BridgeConfig {
     pub stale_after_ticks: u64,
     /// Telemetry older than this many ticks: the ESC is offline (run stops).
     pub offline_after_ticks: u64,
+    /// The throttle cap and slew limit. The limiter starts from the
+    /// throttle of `initial_speed_rad_s`: the motors spin at that speed
+    /// when tick 0 is commanded.
+    pub limits: ThrottleLimits,
 }
 
 /// Priority of RawCommand: ArduPilot's (HIGH − 1 = 7), well above Status.
@@ -197,7 +216,9 @@ pub struct CanEscBridge {
     /// Allocation requests seen, and the first one's unique-ID prefix.
     waiting: Option<(UniquePrefix, u64)>,
     escs: [EscTrack; MOTOR_COUNT],
+    limiters: [Limiter; MOTOR_COUNT],
     last_raw: [i16; MOTOR_COUNT],
+    stop: StopSequence,
     stats: EscLinkStats,
     sent_arming: bool,
 }
@@ -213,6 +234,8 @@ impl CanEscBridge {
     /// A bridge with no telemetry yet, listening for esc.Status and
     /// NodeStatus; the first command also sends SafetyState and ArmingStatus.
     pub fn new(config: BridgeConfig) -> Self {
+        let initial_raw = speed_to_raw(config.initial_speed_rad_s, config.max_speed_rad_s);
+        let limiter = Limiter::new(&config.limits, rig_msgs::TICK_PERIOD_S, initial_raw);
         Self {
             transmitter: Transmitter::new(config.node_id),
             receiver: Receiver::new(&[
@@ -223,7 +246,9 @@ impl CanEscBridge {
             conflict: false,
             waiting: None,
             escs: [EscTrack::default(); MOTOR_COUNT],
+            limiters: [limiter; MOTOR_COUNT],
             last_raw: [0; MOTOR_COUNT],
+            stop: StopSequence::default(),
             stats: EscLinkStats::default(),
             sent_arming: false,
             config,
@@ -264,19 +289,62 @@ impl CanEscBridge {
         batch.push_all(frames.as_slice())
     }
 
-    /// The frames to send for command k: the heartbeat and arming messages
-    /// when due, then the RawCommand. Every ESC's telemetry becomes
-    /// not-fresh until its next Status.
+    fn push_arming(&mut self, batch: &mut FrameBatch) -> Result<(), BridgeError> {
+        self.sent_arming = true;
+        self.push(
+            batch,
+            &SafetyState {
+                status: SafetyState::SAFETY_OFF,
+            },
+            ARMING_PRIORITY,
+            "SafetyState",
+        )?;
+        self.push(
+            batch,
+            &ArmingStatus {
+                status: ArmingStatus::FULLY_ARMED,
+            },
+            ARMING_PRIORITY,
+            "ArmingStatus",
+        )
+    }
+
+    /// SafetyState SAFETY_OFF and ArmingStatus FULLY_ARMED, for the shell
+    /// to send before the first command (ESCs that keep their outputs off
+    /// until armed would drop a command that came first). Nothing once the
+    /// stop sequence has begun.
+    pub fn arm_frames(&mut self) -> Result<FrameBatch, BridgeError> {
+        let mut batch = FrameBatch::default();
+        if !self.stop.started() {
+            self.push_arming(&mut batch)?;
+        }
+        Ok(batch)
+    }
+
+    /// The frames to send for command k: the RawCommand first, so it is
+    /// queued ahead of everything else of the tick, then the heartbeat and
+    /// the arming messages when due (the arming before the RawCommand if
+    /// [`Self::arm_frames`] was never sent). Every ESC's telemetry becomes
+    /// not-fresh until its next Status. Once the stop sequence has begun,
+    /// nothing: a stopping bridge never spins a motor again.
     pub fn command_frames(&mut self, command: &MotorCommand) -> Result<FrameBatch, BridgeError> {
         let tick = command.stamp.tick;
+        let mut batch = FrameBatch::default();
+        if self.stop.started() {
+            return Ok(batch);
+        }
+        if !self.sent_arming {
+            self.push_arming(&mut batch)?;
+        }
         let mut raw = [0i16; MOTOR_COUNT];
         for (motor, slot) in raw.iter_mut().enumerate() {
-            *slot = speed_to_raw(
+            *slot = self.limiters[motor].apply(speed_to_raw(
                 command.rotor_speed_cmd_rad_s[motor],
                 self.config.max_speed_rad_s,
-            );
+            ));
         }
-        let mut batch = FrameBatch::default();
+        let message = self.raw_command(&raw)?;
+        self.push(&mut batch, &message, COMMAND_PRIORITY, "RawCommand")?;
         if tick.is_multiple_of(NODE_STATUS_PERIOD_TICKS) {
             let status = NodeStatus {
                 uptime_s: (tick / NODE_STATUS_PERIOD_TICKS) as u32,
@@ -287,27 +355,9 @@ impl CanEscBridge {
             };
             self.push(&mut batch, &status, NODE_STATUS_PRIORITY, "NodeStatus")?;
         }
-        if !self.sent_arming || tick.is_multiple_of(ARMING_PERIOD_TICKS) {
-            self.sent_arming = true;
-            self.push(
-                &mut batch,
-                &SafetyState {
-                    status: SafetyState::SAFETY_OFF,
-                },
-                ARMING_PRIORITY,
-                "SafetyState",
-            )?;
-            self.push(
-                &mut batch,
-                &ArmingStatus {
-                    status: ArmingStatus::FULLY_ARMED,
-                },
-                ARMING_PRIORITY,
-                "ArmingStatus",
-            )?;
+        if tick.is_multiple_of(ARMING_PERIOD_TICKS) && tick > 0 {
+            self.push_arming(&mut batch)?;
         }
-        let message = self.raw_command(&raw)?;
-        self.push(&mut batch, &message, COMMAND_PRIORITY, "RawCommand")?;
         self.last_raw = raw;
         for esc in &mut self.escs {
             esc.fresh = false;
@@ -315,14 +365,42 @@ impl CanEscBridge {
         Ok(batch)
     }
 
-    /// The failsafe: one all-zero RawCommand (motors stop), after which the
-    /// shell stops sending so the ESCs' own command timeout fires as well.
-    pub fn zero_command_frames(&mut self) -> Result<FrameBatch, BridgeError> {
-        let message = self.raw_command(&[0; MOTOR_COUNT])?;
+    /// The stop sequence's frames due at `now_us` (a monotonic clock, µs)
+    /// and when to call again; `None` once it is over. The first call
+    /// starts it; from then on [`Self::command_frames`] sends nothing.
+    pub fn stop_frames(&mut self, now_us: u64) -> Result<Option<(FrameBatch, u64)>, BridgeError> {
         let mut batch = FrameBatch::default();
-        self.push(&mut batch, &message, COMMAND_PRIORITY, "RawCommand")?;
-        self.last_raw = [0; MOTOR_COUNT];
-        Ok(batch)
+        match self.stop.step(now_us) {
+            StopStep::Zero { next_us } => {
+                let message = self.raw_command(&[0; MOTOR_COUNT])?;
+                self.push(&mut batch, &message, COMMAND_PRIORITY, "RawCommand")?;
+                self.last_raw = [0; MOTOR_COUNT];
+                for limiter in &mut self.limiters {
+                    limiter.apply(0);
+                }
+                Ok(Some((batch, next_us)))
+            }
+            StopStep::Disarm { next_us } => {
+                self.push(
+                    &mut batch,
+                    &ArmingStatus {
+                        status: ArmingStatus::DISARMED,
+                    },
+                    ARMING_PRIORITY,
+                    "ArmingStatus",
+                )?;
+                self.push(
+                    &mut batch,
+                    &SafetyState {
+                        status: SafetyState::SAFETY_ON,
+                    },
+                    ARMING_PRIORITY,
+                    "SafetyState",
+                )?;
+                Ok(Some((batch, next_us)))
+            }
+            StopStep::Done => Ok(None),
+        }
     }
 
     /// Counts a frame the shell sent.

@@ -21,6 +21,16 @@ use super::{CanLaunch, EmulatorStartFailure, INTERRUPTED, LaunchError, output_er
 /// How long stopped children get to exit before they are killed.
 pub(super) const STOP_GRACE: Duration = Duration::from_millis(500);
 
+/// A bridge with CAN ESCs gets its stop sequence's length more: killing it
+/// midway would leave the ESCs armed.
+fn grace(role: ProcessRole, can: bool) -> Duration {
+    if role == ProcessRole::EscBridge && can {
+        STOP_GRACE + Duration::from_micros(esc_bridge::bridge::STOP_SEQUENCE_US)
+    } else {
+        STOP_GRACE
+    }
+}
+
 /// One spawned process.
 pub(super) struct Process {
     pub(super) role: ProcessRole,
@@ -28,6 +38,8 @@ pub(super) struct Process {
     pub(super) exit: Option<ExitStatus>,
     pub(super) health: Option<Health>,
     pub(super) log: PathBuf,
+    /// How long it gets to exit once stopped.
+    pub(super) grace: Duration,
 }
 
 impl Process {
@@ -216,6 +228,7 @@ pub(super) fn spawn(
     logs_dir: &Path,
 ) -> Result<Process, LaunchError> {
     let log = logs_dir.join(format!("{}.log", role.name()));
+    let grace = grace(role, can.is_some());
     let handover_path = logs_dir.join(format!("{}.run.toml", role.name()));
     let plan = run.plan_for(role);
     let scenario = &run.scenario;
@@ -243,6 +256,7 @@ pub(super) fn spawn(
         exit: None,
         health: None,
         log,
+        grace,
     })
 }
 
@@ -330,7 +344,13 @@ pub(super) fn stop_and_reap(
         if let Err(error) = send_control(control, wakers, stop) {
             eprintln!("rig: cannot send stop: {error}");
         }
-        let deadline = Instant::now() + STOP_GRACE;
+        let longest = processes
+            .iter()
+            .filter(|process| process.exit.is_none())
+            .map(|process| process.grace)
+            .max()
+            .unwrap_or(STOP_GRACE);
+        let deadline = Instant::now() + longest;
         while Instant::now() < deadline
             && processes.iter_mut().any(|process| {
                 process.poll_exit();

@@ -16,9 +16,17 @@ use crate::{interface, require_bus, serial};
 
 /// A child killed and reaped when the test ends, passed or not, unless
 /// the test took it to wait for it.
-struct Reaped(Option<Child>);
+pub(crate) struct Reaped(Option<Child>);
 
 impl Reaped {
+    pub(crate) fn new(child: Child) -> Self {
+        Self(Some(child))
+    }
+
+    pub(crate) fn child(&mut self) -> &mut Child {
+        self.0.as_mut().expect("the child is still ours")
+    }
+
     fn take(&mut self) -> Child {
         self.0.take().expect("the child is still ours")
     }
@@ -45,7 +53,7 @@ fn peers_script() -> PathBuf {
 
 /// Waits until `log` has a line starting with `prefix` (start-up from the
 /// VM's 9p root is slow), failing if `child` exits first.
-fn wait_for_line(log: &Path, prefix: &str, child: &mut Child, limit: Duration) {
+pub(crate) fn wait_for_line(log: &Path, prefix: &str, child: &mut Child, limit: Duration) {
     let deadline = Instant::now() + limit;
     loop {
         let text = std::fs::read_to_string(log).unwrap_or_default();
@@ -529,6 +537,9 @@ fn issue_15_a_run_on_escs_still_waiting_for_an_id_stops_naming_them_not_offline(
             "5",
             "--ready-timeout-s",
             "25",
+            // The VM stalls for tens of ms at real time.
+            "--peer-timeout-ms",
+            "2000",
         ],
     );
     rig_tests::remove_rig_files(&rig_id);

@@ -1,0 +1,327 @@
+//! Every way out of a run with CAN ESCs ends in the stop sequence: zero
+//! throttle for at least 300 ms, then ArmingStatus DISARMED and
+//! SafetyState SAFETY_ON. Checked in the bridge's own `--can-log` (which
+//! loses nothing) and in `candump -L` (an independent observer, which in
+//! the emulated VM loses a few percent of the frames, so only what
+//! survives is asserted), for the run's end, Ctrl-C, SIGTERM, the launcher
+//! killed, the controller falling silent and an ESC going offline.
+
+use std::path::Path;
+use std::process::{Child, Command, Stdio};
+use std::time::{Duration, Instant};
+
+use esc_bridge::bridge::MIN_ZERO_US;
+use esc_bridge::dronecan::{ArmingStatus, SafetyState};
+use rig_tests::{remove_rig_files, rig_binary, scenario_path, scratch_dir, unique_rig_id};
+
+use crate::node_services::{Reaped, wait_for_line};
+use crate::{
+    BRIDGE_NODE_ID, BusCensus, Capture, VM_PERIOD_US, census, interface, read_log, require_bus,
+    serial,
+};
+
+/// A command the bridge sent, decoded.
+#[derive(Clone, Debug, PartialEq)]
+pub(crate) enum Sent {
+    Raw(Vec<i16>),
+    Arming(u8),
+    Safety(u8),
+}
+
+/// The stop sequence as a log shows it.
+#[derive(Debug)]
+pub(crate) struct StopSeen {
+    /// All-zero RawCommands of the stop.
+    pub(crate) zeros: usize,
+    /// From the first to the last of them, s.
+    pub(crate) zero_span_s: f64,
+    /// ArmingStatus DISARMED after them.
+    pub(crate) disarmed: usize,
+    /// SafetyState SAFETY_ON after them.
+    pub(crate) safety_on: usize,
+}
+
+/// Reads the stop sequence off `census`: it starts at RawCommand number
+/// `start` (the bridge's log: after the run's ticks), or, where frames may
+/// be missing (candump), after the last RawCommand that is not all zero.
+/// Fails on anything out of order: a non-zero command or an arming message
+/// after the stop began, a RawCommand after the disarm.
+pub(crate) fn stop_seen(census: &BusCensus, start: Option<usize>) -> StopSeen {
+    let raw_positions: Vec<usize> = census
+        .commands
+        .iter()
+        .enumerate()
+        .filter(|(_, (_, sent))| matches!(sent, Sent::Raw(_)))
+        .map(|(position, _)| position)
+        .collect();
+    let first = match start {
+        Some(count) => *raw_positions.get(count).unwrap_or_else(|| {
+            panic!(
+                "only {} RawCommands, no stop after {count}",
+                raw_positions.len()
+            )
+        }),
+        None => {
+            let last_moving = census.commands.iter().rposition(
+                |(_, sent)| matches!(sent, Sent::Raw(slots) if slots.iter().any(|slot| *slot != 0)),
+            );
+            let after = last_moving.map_or(0, |position| position + 1);
+            *raw_positions
+                .iter()
+                .find(|position| **position >= after)
+                .unwrap_or_else(|| panic!("no zero RawCommand after the last non-zero one"))
+        }
+    };
+    let mut seen = StopSeen {
+        zeros: 0,
+        zero_span_s: 0.0,
+        disarmed: 0,
+        safety_on: 0,
+    };
+    let first_time_s = census.commands[first].0;
+    for (position, (time_s, sent)) in census.commands.iter().enumerate().skip(first) {
+        let context = || format!("command {position} at {time_s:.4} s: {sent:?} ({seen:?})");
+        match sent {
+            Sent::Raw(slots) => {
+                assert!(slots.iter().all(|slot| *slot == 0), "{}", context());
+                assert_eq!(seen.disarmed + seen.safety_on, 0, "{}", context());
+                seen.zeros += 1;
+                seen.zero_span_s = time_s - first_time_s;
+            }
+            Sent::Arming(status) => {
+                assert_eq!(*status, ArmingStatus::DISARMED, "{}", context());
+                seen.disarmed += 1;
+            }
+            Sent::Safety(status) => {
+                assert_eq!(*status, SafetyState::SAFETY_ON, "{}", context());
+                seen.safety_on += 1;
+            }
+        }
+    }
+    seen
+}
+
+/// The stop sequence as the bridge's own log must show it (it loses
+/// nothing): zeros for at least 300 ms, then three disarms.
+pub(crate) fn assert_full_stop(seen: &StopSeen, what: &str) {
+    assert!(
+        seen.zeros >= 2 && seen.zero_span_s >= MIN_ZERO_US as f64 * 1e-6,
+        "{what}: zeros for less than 300 ms: {seen:?}"
+    );
+    assert_eq!((seen.disarmed, seen.safety_on), (3, 3), "{what}: {seen:?}");
+}
+
+/// What candump must still show of it: zeros for most of the 300 ms and
+/// at least one disarm after them.
+pub(crate) fn assert_stop_on_bus(seen: &StopSeen, what: &str) {
+    assert!(
+        seen.zero_span_s >= 0.25,
+        "{what}: candump saw zeros for less than 250 ms: {seen:?}"
+    );
+    assert!(
+        seen.disarmed >= 1 && seen.safety_on >= 1,
+        "{what}: candump saw no disarm: {seen:?}"
+    );
+}
+
+/// How a run is made to end.
+#[derive(Clone, Copy, Debug)]
+enum WayOut {
+    /// Ctrl-C reaches the launcher.
+    Interrupt,
+    /// SIGTERM reaches the launcher.
+    Terminate,
+    /// The launcher is killed (SIGKILL): the kernel tells the bridge.
+    LauncherKilled,
+    /// The controller is killed: the bridge's input falls silent.
+    ControllerSilent,
+    /// `esc-sim` is killed: its ESCs go offline.
+    EscOffline,
+}
+
+/// The pid of `launcher`'s child running `name`.
+fn child_pid(launcher: u32, name: &str) -> i32 {
+    for entry in std::fs::read_dir("/proc").unwrap().flatten() {
+        let Ok(pid) = entry.file_name().to_string_lossy().parse::<i32>() else {
+            continue;
+        };
+        let Ok(stat) = std::fs::read_to_string(format!("/proc/{pid}/stat")) else {
+            continue;
+        };
+        // "pid (comm) state ppid …"; comm is at most 15 bytes.
+        let Some((comm, rest)) = stat
+            .split_once(" (")
+            .and_then(|(_, rest)| rest.rsplit_once(") "))
+        else {
+            continue;
+        };
+        let ppid = rest
+            .split_whitespace()
+            .nth(1)
+            .and_then(|ppid| ppid.parse::<u32>().ok());
+        if ppid == Some(launcher) && name.starts_with(comm) {
+            return pid;
+        }
+    }
+    panic!("no {name} under launcher {launcher}");
+}
+
+fn signal(pid: i32, signal: i32) {
+    // SAFETY: signalling a process of this test.
+    assert_eq!(unsafe { libc::kill(pid, signal) }, 0, "kill {pid} {signal}");
+}
+
+/// Waits for `child` to exit, at most `limit`.
+fn wait_exit(child: &mut Child, limit: Duration) -> std::process::ExitStatus {
+    let deadline = Instant::now() + limit;
+    loop {
+        if let Some(status) = child.try_wait().unwrap() {
+            return status;
+        }
+        assert!(Instant::now() < deadline, "still running after {limit:?}");
+        std::thread::sleep(Duration::from_millis(20));
+    }
+}
+
+fn way_out(way: WayOut) {
+    let _serial = serial();
+    require_bus();
+    let name = format!("{way:?}").to_lowercase();
+    let rig_id = unique_rig_id(&format!("vcan_stop_{name}"));
+    let dir = scratch_dir(&format!("vcan-stop-{name}"));
+    let out = dir.join("run");
+    let bridge_log = dir.join("bridge-can.log");
+    let capture = Capture::start(&dir.join("candump.log"));
+    let period_us = VM_PERIOD_US.to_string();
+    let scenario = scenario_path("hover-pulse");
+    let iface = interface();
+    let mut launcher = Reaped::new(
+        Command::new(rig_binary())
+            .args([
+                "run",
+                scenario.to_str().unwrap(),
+                "--out",
+                out.to_str().unwrap(),
+                "--rig-id",
+                &rig_id,
+                "--can",
+                &iface,
+                "--ready-timeout-s",
+                "25",
+                "--mode",
+                "realtime",
+                "--period-us",
+                &period_us,
+                "--duration-s",
+                "60",
+                // As in the realtime flight test: the VM stalls for tens of
+                // ms, so the limits are raised, but a killed peer or ESC is
+                // still found within seconds.
+                "--peer-timeout-ms",
+                "2000",
+                "--esc-offline-ms",
+                "1000",
+                "--spin-us",
+                "0",
+                "--can-log",
+                bridge_log.to_str().unwrap(),
+            ])
+            .stdout(Stdio::null())
+            .stderr(Stdio::from(
+                std::fs::File::create(dir.join("rig.stderr")).unwrap(),
+            ))
+            .spawn()
+            .unwrap(),
+    );
+    let esc_sim_log = out.join("logs/esc-sim.log");
+    // Armed means the bridge is in its tick loop; a second of flight more.
+    wait_for_line(
+        &esc_sim_log,
+        "esc-sim: armed",
+        launcher.child(),
+        Duration::from_secs(60),
+    );
+    std::thread::sleep(Duration::from_secs(1));
+    let launcher_pid = launcher.child().id();
+    let bridge_pid = child_pid(launcher_pid, "esc-bridge");
+    match way {
+        WayOut::Interrupt => signal(launcher_pid as i32, libc::SIGINT),
+        WayOut::Terminate => signal(launcher_pid as i32, libc::SIGTERM),
+        WayOut::LauncherKilled => signal(launcher_pid as i32, libc::SIGKILL),
+        WayOut::ControllerSilent => {
+            signal(child_pid(launcher_pid, "controller-proc"), libc::SIGKILL)
+        }
+        WayOut::EscOffline => signal(child_pid(launcher_pid, "esc-sim"), libc::SIGKILL),
+    }
+    let status = wait_exit(launcher.child(), Duration::from_secs(30));
+    // The bridge outlives a killed launcher by its stop sequence, no more.
+    let bridge_gone = Instant::now() + Duration::from_secs(5);
+    while Path::new(&format!("/proc/{bridge_pid}")).exists() {
+        assert!(
+            Instant::now() < bridge_gone,
+            "esc-bridge {bridge_pid} still running 5 s after the launcher"
+        );
+        std::thread::sleep(Duration::from_millis(20));
+    }
+    let capture = capture.finish();
+    remove_rig_files(&rig_id);
+    let stderr = std::fs::read_to_string(dir.join("rig.stderr")).unwrap();
+    use std::os::unix::process::ExitStatusExt;
+    match way {
+        WayOut::Interrupt | WayOut::Terminate => {
+            assert_eq!(status.code(), Some(130), "{way:?}: {status}\n{stderr}")
+        }
+        WayOut::LauncherKilled => assert_eq!(status.signal(), Some(libc::SIGKILL)),
+        WayOut::ControllerSilent | WayOut::EscOffline => {
+            assert_eq!(status.code(), Some(4), "{way:?}: {status}\n{stderr}")
+        }
+    }
+    match way {
+        WayOut::ControllerSilent => assert!(stderr.contains("controller-proc"), "{stderr}"),
+        WayOut::EscOffline => assert!(stderr.contains("offline"), "{stderr}"),
+        _ => {}
+    }
+    let bridge_text = std::fs::read_to_string(out.join("logs/esc-bridge.log")).unwrap_or_default();
+    assert!(
+        bridge_text.contains("esc-bridge: ESCs disarmed"),
+        "{way:?}:\n{bridge_text}"
+    );
+
+    let logged = read_log(&bridge_log);
+    assert_eq!(logged.dropped(), 0);
+    let from_bridge = stop_seen(&census(&logged.sent_by(BRIDGE_NODE_ID)), None);
+    assert_full_stop(&from_bridge, &format!("{way:?}, the bridge's log"));
+    let on_bus = stop_seen(&census(&capture.sent_by(BRIDGE_NODE_ID)), None);
+    assert_stop_on_bus(&on_bus, &format!("{way:?}, candump"));
+    eprintln!("{way:?}: bridge log {from_bridge:?}; candump {on_bus:?}");
+    // The emulated ESCs saw it, where they outlived the run's end.
+    if !matches!(way, WayOut::EscOffline | WayOut::LauncherKilled) {
+        let esc_sim = std::fs::read_to_string(&esc_sim_log).unwrap();
+        assert!(esc_sim.contains("esc-sim: disarmed"), "{way:?}:\n{esc_sim}");
+    }
+}
+
+#[test]
+fn issue_15_vcan_ctrl_c_holds_zero_then_disarms() {
+    way_out(WayOut::Interrupt);
+}
+
+#[test]
+fn issue_15_vcan_sigterm_holds_zero_then_disarms() {
+    way_out(WayOut::Terminate);
+}
+
+#[test]
+fn issue_15_vcan_a_killed_launcher_still_holds_zero_then_disarms() {
+    way_out(WayOut::LauncherKilled);
+}
+
+#[test]
+fn issue_15_vcan_a_silent_controller_holds_zero_then_disarms() {
+    way_out(WayOut::ControllerSilent);
+}
+
+#[test]
+fn issue_15_vcan_an_offline_esc_holds_zero_then_disarms() {
+    way_out(WayOut::EscOffline);
+}
