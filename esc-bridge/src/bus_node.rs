@@ -16,10 +16,10 @@ use crate::dronecan::node::{
     TableError,
 };
 use crate::dronecan::{
-    Allocation, ArmingStatus, CanId, EncodeError, EscStatus, ExecuteOpcodeResponse,
+    Allocation, ArmingStatus, BoundedBytes, CanId, EncodeError, EscStatus, ExecuteOpcodeResponse,
     GetNodeInfoRequest, GetNodeInfoResponse, GetSetResponse, Message, NodeId, NodeStatus, Port,
-    Priority, RawCommand, ReceivedTransfer, Receiver, SafetyState, ServicePayload, TransferId,
-    Transmitter, UniqueId,
+    Priority, RawCommand, ReceivedTransfer, Receiver, SafetyState, ServicePayload, SoftwareVersion,
+    TransferId, Transmitter, UniqueId,
 };
 use crate::link::{CanBus, LinkError, Received};
 use crate::state_file::{read_if_present, write_whole};
@@ -104,6 +104,37 @@ pub fn load_table(path: &Path) -> Result<AllocationTable, LoadTableError> {
 /// Writes a table file whole ([`write_whole`]).
 pub fn save_table(path: &Path, table: &AllocationTable) -> std::io::Result<()> {
     write_whole(path, &table.to_text())
+}
+
+/// Our node on the bus for a tool (`rig can-scan`, `rig can-param`, the
+/// bridge): named `org.quadrig.<tool>`, with a unique ID stable on this
+/// machine ([`machine_unique_id`]) and the rig's version.
+pub fn quadrig_node(node_id: NodeId, tool: &str) -> Result<OwnNode, EncodeError> {
+    let mut parts = env!("CARGO_PKG_VERSION").split('.');
+    let mut next = || parts.next().and_then(|p| p.parse().ok()).unwrap_or(0);
+    Ok(OwnNode {
+        node_id,
+        unique_id: machine_unique_id(&format!("rig {tool}")),
+        name: BoundedBytes::new(format!("org.quadrig.{tool}").as_bytes())?,
+        software_version: SoftwareVersion {
+            major: next(),
+            minor: next(),
+            ..SoftwareVersion::default()
+        },
+    })
+}
+
+/// The default allocation table of an interface: in the user's state
+/// folder (`$XDG_STATE_HOME`, else `~/.local/state`), so every tool and
+/// the bridge hand out the same IDs.
+pub fn default_allocation_table(interface: &str) -> PathBuf {
+    let state = std::env::var_os("XDG_STATE_HOME")
+        .map(PathBuf::from)
+        .or_else(|| std::env::var_os("HOME").map(|home| PathBuf::from(home).join(".local/state")))
+        .unwrap_or_else(|| PathBuf::from("."));
+    state
+        .join("quadrig")
+        .join(format!("allocation-{interface}.txt"))
 }
 
 /// A 16-byte unique ID for one of our nodes on this machine: a hash of the

@@ -12,6 +12,8 @@
 //! - [`emulator`]: `esc-sim`'s core, N emulated DroneCAN ESC nodes.
 //! - [`bus_node`]: our node on a bus for the bench tools (NodeStatus,
 //!   GetNodeInfo, the allocation server) around the node services.
+//! - [`bring_up`]: the bridge's listening before a realtime run on CAN
+//!   ESCs: census, allocation, pre-arm checks.
 //! - [`busload`]: bit times per frame and bus load of a frame log.
 //! - [`setup`]: the resolved configuration the `esc-bridge` process gets.
 //! - [`state_file`]: the small files kept between runs, written whole.
@@ -19,6 +21,7 @@
 #![warn(missing_docs)]
 
 pub mod bridge;
+pub mod bring_up;
 pub mod bus_node;
 pub mod busload;
 pub mod dronecan;

@@ -84,6 +84,26 @@ pub trait CanBus {
     fn rx_overflow_frames(&self) -> u64;
 }
 
+/// A borrowed bus is a bus: the bridge lends its socket to the bring-up's
+/// node ([`crate::bus_node::BusNode`]) and takes it back for the run.
+impl<B: CanBus + ?Sized> CanBus for &mut B {
+    fn interface(&self) -> &str {
+        (**self).interface()
+    }
+
+    fn send(&mut self, frame: &CanFrame) -> Result<(), LinkError> {
+        (**self).send(frame)
+    }
+
+    fn receive(&mut self, timeout: Duration) -> Result<Option<Received>, LinkError> {
+        (**self).receive(timeout)
+    }
+
+    fn rx_overflow_frames(&self) -> u64 {
+        (**self).rx_overflow_frames()
+    }
+}
+
 type Queue = Rc<RefCell<VecDeque<Received>>>;
 
 /// An in-process bus end: what one end sends, the other receives, in

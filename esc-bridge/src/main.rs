@@ -9,7 +9,10 @@
 //!   the commands (the emulator answers each command once per ESC);
 //! - realtime: it takes whatever telemetry has arrived by the time it
 //!   answers and reports each ESC's age; an ESC silent for
-//!   `--esc-offline-ms` stops the run.
+//!   `--esc-offline-ms` stops the run. Before it reports ready it listens
+//!   to the bus, runs the allocation server and the pre-arm checks
+//!   ([`esc_bridge::bring_up`]); a bus that fails them is refused before
+//!   anything is armed.
 //!
 //! Every way out — done, stopped by the launcher, any failure, SIGTERM or
 //! SIGINT, the launcher's death (the kernel sends SIGTERM) — ends in the
@@ -21,8 +24,12 @@ use std::io::BufWriter;
 use std::time::{Duration, SystemTime, UNIX_EPOCH};
 
 use esc_bridge::SimEscBank;
+use esc_bridge::bridge::prearm::PreArmConfig;
 use esc_bridge::bridge::{BridgeConfig, CanEscBridge};
+use esc_bridge::bring_up::bring_up;
+use esc_bridge::bus_node::{AllocatorSetup, BusNode, load_table, quadrig_node};
 use esc_bridge::dronecan::NodeId;
+use esc_bridge::dronecan::node::DEFAULT_DISCOVERY_US;
 use esc_bridge::link::{CanBus, LoggedBus};
 use esc_bridge::setup::{CanSetup, EscSetup};
 use esc_bridge::socketcan_bus::SocketCanBus;
@@ -119,6 +126,12 @@ enum CanSideError {
         #[source]
         source: std::io::Error,
     },
+    #[error(transparent)]
+    BringUp(#[from] esc_bridge::bring_up::BringUpError),
+    #[error(transparent)]
+    Table(#[from] esc_bridge::bus_node::LoadTableError),
+    #[error("cannot name the bridge's node: {0}")]
+    OwnNode(#[source] esc_bridge::dronecan::EncodeError),
     #[error(
         "ESC of motor {motor} (ESC index {esc_index}) sent no esc.Status for RawCommand {tick} within {timeout_ms} ms (ESC off the bus, wrong ESC index, or esc-sim not running)"
     )]
@@ -234,16 +247,98 @@ enum Backend {
     },
 }
 
-fn setup(shell: &Shell, _run: &RunPlan, setup: EscSetup) -> Result<(Backend, Ports), ProcessError> {
+fn setup(shell: &Shell, run: &RunPlan, setup: EscSetup) -> Result<(Backend, Ports), ProcessError> {
     let backend = match &setup.can {
         None => Backend::Simulated(SimEscBank::from_setup(&setup)),
-        Some(can) => Backend::Can {
-            bridge: Box::new(CanEscBridge::new(bridge_config(&setup, can)?)),
-            port: CanPort::open(&can.interface, can.can_log.as_deref())?,
-            interface: can.interface.clone(),
-        },
+        Some(can) => {
+            let bridge = Box::new(CanEscBridge::new(bridge_config(&setup, can)?));
+            let mut port = CanPort::open(&can.interface, can.can_log.as_deref())?;
+            // Lockstep runs on the emulator alone, which speaks only when
+            // commanded: there is nothing to listen to before tick 0.
+            if run.mode == RunMode::Realtime {
+                listen_before_arming(&mut port, can, run)?;
+            }
+            Backend::Can {
+                bridge,
+                port,
+                interface: can.interface.clone(),
+            }
+        }
     };
     Ok((backend, ports(shell)?))
+}
+
+/// Before a realtime run: the bus census with our allocator on (unless
+/// `--no-allocator`) and the pre-arm checks ([`esc_bridge::bring_up`]);
+/// the run starts only on a bus they pass.
+fn listen_before_arming(
+    port: &mut CanPort,
+    can: &CanSetup,
+    run: &RunPlan,
+) -> Result<(), ProcessError> {
+    let failed = esc_link(0);
+    let node_id = NodeId::new(can.node_id).map_err(|source| {
+        failed(CanSideError::NodeId {
+            node_id: can.node_id,
+            source,
+        })
+    })?;
+    let own = quadrig_node(node_id, "esc-bridge").map_err(|e| failed(CanSideError::OwnNode(e)))?;
+    let allocator = match &can.allocation_table {
+        Some(path) => {
+            eprintln!(
+                "esc-bridge: listening on {} before arming, allocator on (table {})",
+                can.interface,
+                path.display()
+            );
+            Some(AllocatorSetup {
+                table: load_table(path).map_err(|e| failed(e.into()))?,
+                path: path.clone(),
+                discovery_us: DEFAULT_DISCOVERY_US,
+            })
+        }
+        None => {
+            eprintln!(
+                "esc-bridge: listening on {} before arming, allocator off",
+                can.interface
+            );
+            None
+        }
+    };
+    let config = PreArmConfig {
+        esc_map: can.esc_map,
+        stale_ms: can.esc_stale_ms,
+        wall_per_sim: run.period_ns as f64 / TICK_PERIOD_NS as f64,
+    };
+    let started = std::time::Instant::now();
+    let clock = move || started.elapsed().as_micros() as u64;
+    let mut node = BusNode::new(port.bus(), clock, own, allocator);
+    let found = bring_up(&mut node, &config, || {
+        rig_ipc::signals::received().is_some()
+    })
+    .map_err(|e| failed(e.into()))?;
+    let Some(found) = found else {
+        let signal = rig_ipc::signals::received().unwrap_or(libc::SIGTERM);
+        return Err(ProcessError::Signal { signal });
+    };
+    for note in &found.notes {
+        eprintln!("esc-bridge: {note}");
+    }
+    for motor in &found.motors {
+        eprintln!(
+            "esc-bridge: motor {}: ESC index {} on node {} ({}), esc.Status at {:.0} Hz",
+            motor.motor + 1,
+            motor.esc_index,
+            motor.node,
+            motor.name.as_deref().unwrap_or("no GetNodeInfo answer"),
+            motor.rate_hz
+        );
+    }
+    eprintln!(
+        "esc-bridge: pre-arm checks passed after {} ms",
+        found.listened_us / 1000
+    );
+    Ok(())
 }
 
 fn tick_loop(

@@ -47,6 +47,10 @@ pub struct CanSetup {
     pub esc_offline_ms: u64,
     /// The throttle cap and slew limit every RawCommand passes.
     pub throttle: ThrottleLimits,
+    /// Realtime: the allocation table of the bridge's allocation server,
+    /// which runs while the bridge listens before the run; none: the
+    /// server is off.
+    pub allocation_table: Option<PathBuf>,
 }
 
 /// `esc_map = "0,1,2,3"`, as on the command line.

@@ -23,8 +23,11 @@ use crate::ipc::{self, CHAIN_BUFFER, Inbox, IpcError, RigNode, Transport, Waker}
 use crate::pacing::Pacing;
 use crate::process::ProcessError;
 
-/// How long a process waits for the launcher's start after reporting ready.
-pub const START_TIMEOUT: Duration = Duration::from_secs(30);
+/// How long a process waits for the launcher's start after reporting ready:
+/// longer than the launcher waits for the last one, `--ready-timeout-s`
+/// (at most 25 s) plus the bridge's listening before a realtime run on CAN
+/// ESCs (8 s of simulated time, 80 s at the slowest period).
+pub const START_TIMEOUT: Duration = Duration::from_secs(120);
 
 /// Realtime: the plant's timer fires this long before each release and the
 /// rest is spun, so timer wake-up lateness does not delay the tick (none

@@ -146,30 +146,52 @@ pub struct CanArgs {
     /// of simulated time, (0, 100000]; 100000 (100 % per tick) never binds.
     #[arg(long, value_name = "PCT_PER_S", default_value_t = 100.0 * esc_bridge::bridge::DEFAULT_THROTTLE_SLEW_PER_S, value_parser = parse_throttle_slew_pct_per_s)]
     pub throttle_slew_pct_per_s: f64,
+    /// Realtime: do not run the bridge's allocation server before the run
+    /// (ESCs without a node ID then refuse the run, named).
+    #[arg(long, requires = "can")]
+    pub no_allocator: bool,
+    /// The allocation table the bridge's allocation server keeps (unique
+    /// ID → node ID), shared with `rig can-scan` (default:
+    /// ~/.local/state/quadrig/allocation-IFACE.txt).
+    #[arg(
+        long,
+        value_name = "FILE",
+        requires = "can",
+        conflicts_with = "no_allocator"
+    )]
+    pub allocation_table: Option<PathBuf>,
 }
 
-fn parse_throttle_cap_pct(text: &str) -> Result<f64, String> {
+/// A throttle limit given in `unit` (a percentage), checked as the limits
+/// `with(fraction)` makes.
+fn parse_limit_pct(
+    text: &str,
+    unit: &str,
+    with: impl Fn(f64) -> esc_bridge::bridge::ThrottleLimits,
+) -> Result<f64, String> {
     let pct: f64 = text
         .parse()
-        .map_err(|_| format!("{text:?} is not a number of %"))?;
-    let limits = esc_bridge::bridge::ThrottleLimits {
-        cap: pct / 100.0,
-        ..Default::default()
-    };
-    limits.validate().map_err(|error| error.to_string())?;
+        .map_err(|_| format!("{text:?} is not a number of {unit}"))?;
+    with(pct / 100.0)
+        .validate()
+        .map_err(|error| error.to_string())?;
     Ok(pct)
 }
 
-fn parse_throttle_slew_pct_per_s(text: &str) -> Result<f64, String> {
-    let pct_per_s: f64 = text
-        .parse()
-        .map_err(|_| format!("{text:?} is not a number of %/s"))?;
-    let limits = esc_bridge::bridge::ThrottleLimits {
-        slew_per_s: pct_per_s / 100.0,
+fn parse_throttle_cap_pct(text: &str) -> Result<f64, String> {
+    parse_limit_pct(text, "%", |cap| esc_bridge::bridge::ThrottleLimits {
+        cap,
         ..Default::default()
-    };
-    limits.validate().map_err(|error| error.to_string())?;
-    Ok(pct_per_s)
+    })
+}
+
+fn parse_throttle_slew_pct_per_s(text: &str) -> Result<f64, String> {
+    parse_limit_pct(text, "%/s", |slew_per_s| {
+        esc_bridge::bridge::ThrottleLimits {
+            slew_per_s,
+            ..Default::default()
+        }
+    })
 }
 
 fn parse_esc_map(text: &str) -> Result<esc_bridge::bridge::EscMap, String> {
@@ -181,7 +203,6 @@ impl CanArgs {
     pub fn to_setup(&self) -> Option<CanSetup> {
         let interface = self.can.clone()?;
         Some(CanSetup {
-            interface,
             can_log: self.can_log.clone(),
             esc_map: self.esc_map,
             node_id: self.node_id,
@@ -191,6 +212,12 @@ impl CanArgs {
                 cap: self.throttle_cap_pct / 100.0,
                 slew_per_s: self.throttle_slew_pct_per_s / 100.0,
             },
+            allocation_table: (!self.no_allocator).then(|| {
+                self.allocation_table
+                    .clone()
+                    .unwrap_or_else(|| esc_bridge::bus_node::default_allocation_table(&interface))
+            }),
+            interface,
         })
     }
 }
@@ -425,6 +452,8 @@ mod tests {
             esc_offline_ms: 250,
             throttle_cap_pct: 80.0,
             throttle_slew_pct_per_s: 1500.0,
+            no_allocator: false,
+            allocation_table: Some(PathBuf::from("/tmp/allocation.txt")),
         };
         round_trip(
             &run,

@@ -16,8 +16,8 @@ use std::process::{Child, Command, Output, Stdio};
 use std::time::{Duration, Instant};
 
 use esc_bridge::dronecan::{
-    ArmingStatus, CanFrame, EscStatus, Message, NodeId, NodeStatus, Priority, RawCommand, Receiver,
-    SafetyState, Transmitter, parse_candump_line,
+    ArmingStatus, CanFrame, CanId, EscStatus, GetNodeInfoRequest, Message, NodeId, NodeStatus,
+    Priority, RawCommand, Receiver, SafetyState, ServicePayload, Transmitter, parse_candump_line,
 };
 use esc_bridge::link::{CanBus, Received};
 use esc_bridge::socketcan_bus::SocketCanBus;
@@ -35,6 +35,8 @@ fn serial() -> std::sync::MutexGuard<'static, ()> {
 
 #[path = "vcan/node_services.rs"]
 mod node_services;
+#[path = "vcan/prearm.rs"]
+mod prearm;
 #[path = "vcan/stop.rs"]
 mod stop;
 
@@ -245,9 +247,12 @@ fn read_log(path: &Path) -> Log {
 }
 
 /// Decodes every transfer on the bus; any frame that is not part of a
-/// well-formed DroneCAN transfer of the rig's types fails the test.
+/// well-formed DroneCAN transfer of the rig's types fails the test. The
+/// one service is GetNodeInfo (the bridge asks each node before a realtime
+/// run), counted by frame.
 #[derive(Default)]
 struct BusCensus {
+    node_info_frames: usize,
     raw_commands: Vec<Vec<i16>>,
     /// RawCommand, ArmingStatus and SafetyState in bus order, with the
     /// time stamp of each transfer's last frame.
@@ -277,6 +282,14 @@ fn census(log: &Log) -> BusCensus {
         if log.dropped_before[index] > 0 {
             rx = receiver();
             excused = 8 * log.dropped_before[index];
+        }
+        if let Ok(CanId::Service {
+            service_type_id: GetNodeInfoRequest::SERVICE_TYPE_ID,
+            ..
+        }) = CanId::from_raw(frame.id())
+        {
+            census.node_info_frames += 1;
+            continue;
         }
         let transfer = match rx.accept(frame, index as u64) {
             Ok(transfer) => transfer,
@@ -623,9 +636,30 @@ fn realtime_flies(name: &str) {
         )),
         "{esc_sim}"
     );
+    // Before tick 0 the bridge listened and found each motor's ESC.
+    let bridge_text = std::fs::read_to_string(out.join("logs/esc-bridge.log")).unwrap();
+    for motor in 0..4 {
+        let line = format!(
+            "esc-bridge: motor {}: ESC index {motor} on node {} ({})",
+            motor + 1,
+            20 + motor,
+            String::from_utf8_lossy(esc_bridge::emulator::EMULATED_NODE_NAME)
+        );
+        assert!(
+            bridge_text.contains(&line),
+            "`{line}` not in:\n{bridge_text}"
+        );
+    }
+    assert!(
+        bridge_text.contains("esc-bridge: pre-arm checks passed"),
+        "{bridge_text}"
+    );
     // The run's end: zeros for 300 ms, then disarmed, as the ESCs saw it.
     let bridge_log = read_log(&dir.join("bridge-can.log")).sent_by(BRIDGE_NODE_ID);
-    let stopped = stop::stop_seen(&census(&bridge_log), None);
+    let sent = census(&bridge_log);
+    // Its GetNodeInfo requests, one frame each, one per ESC at least.
+    assert!(sent.node_info_frames >= 4, "{}", sent.node_info_frames);
+    let stopped = stop::stop_seen(&sent, None);
     stop::assert_full_stop(&stopped, &format!("{name}: end of the realtime run"));
     assert!(esc_sim.contains("esc-sim: disarmed"), "{esc_sim}");
 }

@@ -33,6 +33,7 @@ use crate::sim::{rpm_to_speed, speed_to_raw};
 
 mod esc_map;
 mod limits;
+pub mod prearm;
 mod stop;
 
 pub use esc_map::{EscMap, EscMapError, MAX_ESC_INDEX};

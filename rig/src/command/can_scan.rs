@@ -10,7 +10,9 @@
 use std::path::PathBuf;
 
 use anyhow::Context as _;
-use esc_bridge::bus_node::{AllocatorSetup, BusEvent, BusNode, load_table};
+use esc_bridge::bus_node::{
+    AllocatorSetup, BusEvent, BusNode, default_allocation_table, load_table,
+};
 use esc_bridge::dronecan::node::{
     AllocatorEvent, Census, CensusReport, DEFAULT_DISCOVERY_US, HexId,
 };
@@ -44,18 +46,6 @@ pub struct CanScanArgs {
     /// Print JSON instead of a table.
     #[arg(long)]
     json: bool,
-}
-
-/// The default allocation table of an interface: in the user's state
-/// folder, so every tool and the bridge hand out the same IDs.
-pub fn default_allocation_table(interface: &str) -> PathBuf {
-    let state = std::env::var_os("XDG_STATE_HOME")
-        .map(PathBuf::from)
-        .or_else(|| std::env::var_os("HOME").map(|home| PathBuf::from(home).join(".local/state")))
-        .unwrap_or_else(|| PathBuf::from("."));
-    state
-        .join("quadrig")
-        .join(format!("allocation-{interface}.txt"))
 }
 
 /// A node ID granted during the scan.

@@ -14,9 +14,9 @@ pub mod sim;
 
 use std::path::Path;
 
-use esc_bridge::bus_node::machine_unique_id;
+use esc_bridge::bus_node::quadrig_node;
+use esc_bridge::dronecan::NodeId;
 use esc_bridge::dronecan::node::OwnNode;
-use esc_bridge::dronecan::{BoundedBytes, NodeId, SoftwareVersion};
 use indicatif::{ProgressBar, ProgressStyle};
 use rig::metrics::RunMetrics;
 use rig::rerun::{RerunSession, RerunSink};
@@ -27,19 +27,7 @@ use crate::cli::Failure;
 /// Our node on the bus for a bench tool (`rig can-scan`, `rig can-param`):
 /// named `org.quadrig.<tool>`, with a unique ID stable on this machine.
 pub fn own_node(node_id: NodeId, tool: &str) -> Result<OwnNode, Failure> {
-    let mut parts = env!("CARGO_PKG_VERSION").split('.');
-    let mut next = || parts.next().and_then(|p| p.parse().ok()).unwrap_or(0);
-    Ok(OwnNode {
-        node_id,
-        unique_id: machine_unique_id(&format!("rig {tool}")),
-        name: BoundedBytes::new(format!("org.quadrig.{tool}").as_bytes())
-            .map_err(Failure::input)?,
-        software_version: SoftwareVersion {
-            major: next(),
-            minor: next(),
-            ..SoftwareVersion::default()
-        },
-    })
+    quadrig_node(node_id, tool).map_err(Failure::input)
 }
 
 /// Microseconds since the first call: the bench node's clock.

@@ -31,6 +31,19 @@ fn grace(role: ProcessRole, can: bool) -> Duration {
     }
 }
 
+/// The bridge on CAN ESCs in realtime listens to the bus before it reports
+/// ready ([`esc_bridge::bring_up`]): its ready deadline is that much later.
+fn listening(role: ProcessRole, run: &ResolvedRun, can: bool) -> Duration {
+    if role == ProcessRole::EscBridge && can && run.plan.mode == RunMode::Realtime {
+        let wall_per_sim = run.plan.period_ns as f64 / rig_msgs::TICK_PERIOD_NS as f64;
+        Duration::from_micros(
+            (esc_bridge::bring_up::LISTEN_MAX_US as f64 * wall_per_sim).ceil() as u64,
+        )
+    } else {
+        Duration::ZERO
+    }
+}
+
 /// One spawned process.
 pub(super) struct Process {
     pub(super) role: ProcessRole,
@@ -40,6 +53,8 @@ pub(super) struct Process {
     pub(super) log: PathBuf,
     /// How long it gets to exit once stopped.
     pub(super) grace: Duration,
+    /// How much longer than the others it gets to report ready.
+    pub(super) listening: Duration,
 }
 
 impl Process {
@@ -229,6 +244,7 @@ pub(super) fn spawn(
 ) -> Result<Process, LaunchError> {
     let log = logs_dir.join(format!("{}.log", role.name()));
     let grace = grace(role, can.is_some());
+    let listening = listening(role, run, can.is_some());
     let handover_path = logs_dir.join(format!("{}.run.toml", role.name()));
     let plan = run.plan_for(role);
     let scenario = &run.scenario;
@@ -257,6 +273,7 @@ pub(super) fn spawn(
         health: None,
         log,
         grace,
+        listening,
     })
 }
 

@@ -251,15 +251,19 @@ fn await_ready(
         {
             break;
         }
-        if Instant::now() >= ready_deadline {
-            let missing: Vec<&str> = processes
-                .iter()
-                .filter(|process| process.state() != Some(ProcessState::Ready))
-                .map(|process| process.role.name())
-                .collect();
+        let now = Instant::now();
+        let late: Vec<&Process> = processes
+            .iter()
+            .filter(|process| {
+                process.state() != Some(ProcessState::Ready)
+                    && now >= ready_deadline + process.listening
+            })
+            .collect();
+        if let Some(last) = late.iter().map(|process| process.listening).max() {
+            let missing: Vec<&str> = late.iter().map(|process| process.role.name()).collect();
             return Err(LaunchError::NotReady {
                 missing: missing.join(", "),
-                waited_s: ready_timeout.as_secs(),
+                waited_s: (ready_timeout + last).as_secs(),
             });
         }
         inbox.wait(Duration::from_millis(5))?;

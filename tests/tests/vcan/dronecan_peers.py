@@ -14,6 +14,11 @@ One JSON object per line on stdout.
         NodeMonitor) on node NODE_ID. Prints its table at the end, one
         {"unique_id", "node_id"} line per node it allocated or saw.
 
+    commander IFACE NODE_ID SECONDS
+        A pydronecan node (NODE_ID) broadcasting esc.RawCommand [0, 0, 0, 0]
+        at 50 Hz, as a flight controller left on the bench does. Prints
+        {"sent": N} at the end.
+
 All print "ready" on stderr once pydronecan is loaded (slow in the
 emulated VM), then wait for a line on stdin before they start.
     monitor IFACE NODE_ID SECONDS
@@ -162,6 +167,21 @@ def allocator(iface, node_id, seconds):
             print(json.dumps({"unique_id": bytes(unique_id).hex(), "node_id": allocated}))
 
 
+def commander(iface, node_id, seconds):
+    node = Node(native_driver(iface), node_id=node_id)
+    command = dronecan.uavcan.equipment.esc.RawCommand(cmd=[0, 0, 0, 0])
+    deadline = time.monotonic() + seconds
+    sent = 0
+    while time.monotonic() < deadline:
+        node.broadcast(command)
+        sent += 1
+        try:
+            node.spin(0.02)
+        except TransferError:
+            pass
+    print(json.dumps({"sent": sent}))
+
+
 def wait_for_go():
     """Tell the test pydronecan is loaded, then wait until it says go."""
     print("ready", file=sys.stderr, flush=True)
@@ -178,5 +198,8 @@ if __name__ == "__main__":
     elif len(sys.argv) == 5 and sys.argv[1] == "monitor":
         wait_for_go()
         monitor(sys.argv[2], int(sys.argv[3]), float(sys.argv[4]))
+    elif len(sys.argv) == 5 and sys.argv[1] == "commander":
+        wait_for_go()
+        commander(sys.argv[2], int(sys.argv[3]), float(sys.argv[4]))
     else:
         sys.exit(__doc__)

@@ -73,14 +73,14 @@ pub(crate) fn wait_for_line(log: &Path, prefix: &str, child: &mut Child, limit: 
 
 /// A pydronecan peer, started with its stderr in `dir/<name>.log`; it
 /// prints `ready` there once pydronecan is loaded and waits for `go`.
-struct Peer {
+pub(crate) struct Peer {
     child: Reaped,
     stdin: Option<ChildStdin>,
     stdout: BufReader<ChildStdout>,
 }
 
 impl Peer {
-    fn start(dir: &Path, name: &str, args: &[&str]) -> Self {
+    pub(crate) fn start(dir: &Path, name: &str, args: &[&str]) -> Self {
         let log = dir.join(format!("{name}.log"));
         let mut child = Command::new(python())
             .arg(peers_script())
@@ -100,7 +100,7 @@ impl Peer {
         }
     }
 
-    fn go(&mut self) {
+    pub(crate) fn go(&mut self) {
         let mut stdin = self.stdin.take().unwrap();
         stdin.write_all(b"go\n").unwrap();
     }
@@ -517,7 +517,7 @@ fn issue_15_bench_bring_up_four_escs_out_of_the_box_get_ids_and_indices() {
 }
 
 #[test]
-fn issue_15_a_run_on_escs_still_waiting_for_an_id_stops_naming_them_not_offline() {
+fn issue_15_a_run_on_escs_still_waiting_for_an_id_is_refused_naming_them_not_offline() {
     let _serial = serial();
     require_bus();
     let dir = scratch_dir("vcan-waiting-run");
@@ -537,16 +537,17 @@ fn issue_15_a_run_on_escs_still_waiting_for_an_id_stops_naming_them_not_offline(
             "5",
             "--ready-timeout-s",
             "25",
-            // The VM stalls for tens of ms at real time.
-            "--peer-timeout-ms",
-            "2000",
+            // Without the bridge's allocator, nothing gives them IDs.
+            "--no-allocator",
         ],
     );
     rig_tests::remove_rig_files(&rig_id);
     let stderr = String::from_utf8_lossy(&output.stderr);
     assert_eq!(output.status.code(), Some(4), "{stderr}");
     assert!(
-        stderr.contains("a node without a node ID (unique ID starting 717561647269) waits for one"),
+        stderr.contains("refusing to arm the ESCs")
+            && stderr
+                .contains("nodes without a node ID ask for one (unique IDs starting 717561647269)"),
         "{stderr}"
     );
     assert!(!stderr.contains("offline"), "{stderr}");

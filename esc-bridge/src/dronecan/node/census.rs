@@ -215,6 +215,15 @@ impl Census {
         }
     }
 
+    /// A node got its ID (from our allocator): it no longer waits. Nodes
+    /// are told apart by the first 6 bytes of their unique ID here, all an
+    /// allocation request's first stage carries.
+    pub fn allocated(&mut self, unique_id: &[u8; 16]) {
+        let mut prefix = [0u8; 6];
+        prefix.copy_from_slice(&unique_id[..6]);
+        self.waiting.remove(&prefix);
+    }
+
     /// The nodes to ask GetNodeInfo now; the shell reports each request it
     /// sent with [`Self::sent`].
     pub fn due_requests(&mut self, now_us: u64) -> Vec<NodeId> {

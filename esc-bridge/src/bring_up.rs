@@ -1,0 +1,139 @@
+//! The bridge's bring-up before a realtime run on CAN ESCs: it listens to
+//! the bus as its own node (NodeStatus, GetNodeInfo answered, the
+//! allocation server when on), takes a census, and runs the pre-arm checks
+//! ([`crate::bridge::prearm`]) until they pass or time is up.
+//!
+//! It listens at least [`LISTEN_MIN_US`] of simulated time, so every node
+//! on the bus has sent NodeStatus (at least once a second, by the spec):
+//! a node using our ID, or a flight controller commanding, is found even
+//! when quiet otherwise. Then it stops as soon as the checks pass, and at
+//! [`LISTEN_MAX_US`] refuses with every problem left: long enough for four
+//! ESCs out of the box to be given their IDs and to report. The allocator
+//! listens [`crate::dronecan::node::DEFAULT_DISCOVERY_US`] (1.5 s) before
+//! its first answer, an allocatee asks every 0.6–1 s and the allocator
+//! serves one at a time, and a node's first NodeStatus may come 1 s after
+//! its ID: four emulated ESCs pass after 5.1 s.
+//!
+//! Generic over the bus and the clock, so the unit tests run it on the
+//! in-process loopback.
+
+use crate::bridge::prearm::{self, MotorNode, PreArmConfig, PreArmRefusal};
+use crate::bus_node::{BusEvent, BusNode, BusNodeError};
+use crate::dronecan::GetNodeInfoRequest;
+use crate::dronecan::node::{AllocatorEvent, Census, CensusReport, HexId};
+use crate::link::CanBus;
+use rig_msgs::MOTOR_COUNT;
+
+/// Shortest listening, µs of simulated time.
+pub const LISTEN_MIN_US: u64 = 1_200_000;
+/// Longest listening before the checks refuse, µs of simulated time.
+pub const LISTEN_MAX_US: u64 = 8_000_000;
+/// How often the checks are tried once the shortest listening is over, µs
+/// of wall time.
+const CHECK_PERIOD_US: u64 = 50_000;
+
+/// Why the bring-up did not end in an armable bus.
+#[derive(Debug, thiserror::Error)]
+pub enum BringUpError {
+    /// The bus or our node failed (a node using our ID among them).
+    #[error(transparent)]
+    Node(#[from] BusNodeError),
+    /// The pre-arm checks still failed at the end of the listening.
+    #[error("{refusal} (after listening {listened_ms} ms)")]
+    Refused {
+        /// Every problem.
+        refusal: PreArmRefusal,
+        /// Wall time listened, ms.
+        listened_ms: u64,
+    },
+}
+
+/// What the bring-up found.
+#[derive(Clone, Debug)]
+pub struct BringUp {
+    /// The node of each motor.
+    pub motors: [MotorNode; MOTOR_COUNT],
+    /// The census at the end.
+    pub census: CensusReport,
+    /// What to tell the user: IDs granted, the allocator standing down.
+    pub notes: Vec<String>,
+    /// Wall time listened, µs.
+    pub listened_us: u64,
+}
+
+fn note(event: BusEvent) -> String {
+    match event {
+        BusEvent::Allocator(AllocatorEvent::Granted {
+            unique_id,
+            node_id,
+            new,
+        }) => format!(
+            "allocator: node {} gets node ID {node_id}{}",
+            HexId(unique_id),
+            if new { " (new)" } else { " (from the table)" }
+        ),
+        BusEvent::Allocator(AllocatorEvent::StoodDown { other }) => format!(
+            "allocator: node {other} answers allocation requests; ours stands down (two allocators must never both answer)"
+        ),
+        BusEvent::Allocator(AllocatorEvent::NoFreeId { unique_id }) => format!(
+            "allocator: node {} asks for a node ID but every ID up to 125 is taken",
+            HexId(unique_id)
+        ),
+    }
+}
+
+/// Listens on `node` and checks the bus against `config`; `stop` is looked
+/// at between waits (a caught signal ends the bring-up with `Ok(None)`).
+pub fn bring_up<B: CanBus, C: FnMut() -> u64>(
+    node: &mut BusNode<B, C>,
+    config: &PreArmConfig,
+    mut stop: impl FnMut() -> bool,
+) -> Result<Option<BringUp>, BringUpError> {
+    let started_us = node.now_us();
+    let scale = |sim_us: u64| (sim_us as f64 * config.wall_per_sim) as u64;
+    let min_us = started_us + scale(LISTEN_MIN_US);
+    let max_us = started_us + scale(LISTEN_MAX_US);
+    let mut census = Census::new();
+    let mut notes = Vec::new();
+    let mut next_check_us = min_us;
+    loop {
+        if stop() {
+            return Ok(None);
+        }
+        let now_us = node.now_us();
+        if now_us >= next_check_us {
+            let report = census.report();
+            match prearm::check(&report, config) {
+                Ok(motors) => {
+                    return Ok(Some(BringUp {
+                        motors,
+                        census: report,
+                        notes,
+                        listened_us: now_us - started_us,
+                    }));
+                }
+                Err(refusal) if now_us >= max_us => {
+                    return Err(BringUpError::Refused {
+                        refusal,
+                        listened_ms: (now_us - started_us) / 1000,
+                    });
+                }
+                Err(_) => next_check_us = now_us + CHECK_PERIOD_US,
+            }
+        }
+        if let Some((transfer, at_us)) = node.next_transfer(next_check_us.min(now_us + 20_000))? {
+            census.accept(&transfer, at_us);
+        }
+        for event in node.take_events() {
+            if let BusEvent::Allocator(AllocatorEvent::Granted { unique_id, .. }) = event {
+                census.allocated(&unique_id);
+            }
+            notes.push(note(event));
+        }
+        let now_us = node.now_us();
+        for destination in census.due_requests(now_us) {
+            let transfer_id = node.request(destination, &GetNodeInfoRequest)?;
+            census.sent(destination, transfer_id, now_us);
+        }
+    }
+}

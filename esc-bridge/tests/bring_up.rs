@@ -1,0 +1,294 @@
+//! The bridge's bring-up (census, allocation, pre-arm checks) against the
+//! emulated ESCs through the in-process loopback. The emulator runs inside
+//! the node's clock: every reading moves time 100 µs on, hands the
+//! emulator what our node sent and, each millisecond, steps it.
+
+use esc_bridge::bridge::EscMap;
+use esc_bridge::bridge::prearm::{PreArmConfig, PreArmProblem};
+use esc_bridge::bring_up::{BringUpError, LISTEN_MAX_US, LISTEN_MIN_US, bring_up};
+use esc_bridge::bus_node::{AllocatorSetup, BusNode, BusNodeError};
+use esc_bridge::dronecan::node::{AllocationTable, OwnNode};
+use esc_bridge::dronecan::{
+    BoundedBytes, CanFrame, NodeId, Priority, RawCommand, SoftwareVersion, Transmitter,
+};
+use esc_bridge::emulator::{EmulatorConfig, EscEmulator, SavedParams, emulated_unique_id};
+use esc_bridge::link::{CanBus, LoopbackBus, Received};
+use esc_bridge::sim::MotorParams;
+
+const OUR_NODE: u8 = 10;
+/// Every reading of the clock moves it this far.
+const STEP_US: u64 = 100;
+
+/// `esc_count` emulated ESCs. Static: node IDs from `first_node_id`, ESC
+/// indices 0, 1, …. Dynamic: no node IDs, serials from `first_node_id`,
+/// and ESC indices 0, 1, … as `rig can-param` saved them (`indexed`) or
+/// all 0 as out of the box.
+fn emulator(esc_count: usize, first_node_id: u8, dynamic: bool) -> EscEmulator {
+    build_emulator(esc_count, first_node_id, dynamic, false)
+}
+
+fn build_emulator(
+    esc_count: usize,
+    first_node_id: u8,
+    dynamic: bool,
+    indexed: bool,
+) -> EscEmulator {
+    let restored = if indexed {
+        (0..esc_count as u8)
+            .map(|index| {
+                let params = SavedParams {
+                    esc_index: index,
+                    reversed: false,
+                    node_id: 0,
+                };
+                (emulated_unique_id(first_node_id + index), params)
+            })
+            .collect()
+    } else {
+        Vec::new()
+    };
+    EscEmulator::new(EmulatorConfig {
+        esc_count,
+        first_node_id,
+        motor: MotorParams {
+            min_speed_rad_s: 100.0,
+            max_speed_rad_s: 1000.0,
+            time_constant_s: 0.02,
+        },
+        initial_speed_rad_s: 0.0,
+        dt_s: 0.001,
+        command_timeout_ticks: 200,
+        // 50 Hz, AP_Periph's default.
+        status_period_ticks: 20,
+        supply_voltage_v: 16.0,
+        require_arming: true,
+        dynamic_node_ids: dynamic,
+        restored,
+    })
+    .unwrap()
+}
+
+/// What else is on the bus besides the ESCs.
+#[derive(Clone, Copy, Default)]
+struct Others {
+    /// A node that sends RawCommand at 100 Hz (a flight controller).
+    commander: Option<u8>,
+}
+
+/// The clock: time, and the emulated bus behind it.
+fn bench_clock(
+    mut emulator: EscEmulator,
+    mut theirs: LoopbackBus,
+    others: Others,
+) -> impl FnMut() -> u64 {
+    let mut now_us = 0u64;
+    let mut commander = others
+        .commander
+        .map(|node| Transmitter::new(NodeId::new(node).unwrap()));
+    move || {
+        now_us += STEP_US;
+        let mut out: Vec<CanFrame> = Vec::new();
+        while let Ok(Some(received)) = theirs.receive(std::time::Duration::ZERO) {
+            let tick = now_us / 1000;
+            if let Received::Frame(frame) = received
+                && emulator
+                    .serve(&frame, now_us, &mut |f| out.push(*f))
+                    .unwrap()
+            {
+                continue;
+            }
+            emulator.accept(&received, tick, now_us);
+        }
+        if now_us.is_multiple_of(1000) {
+            let tick = now_us / 1000;
+            emulator.step(tick, &mut |f| out.push(*f)).unwrap();
+            if let Some(transmitter) = commander.as_mut()
+                && tick.is_multiple_of(10)
+            {
+                let command = RawCommand::new(&[0, 0, 0, 0]).unwrap();
+                out.extend(
+                    transmitter
+                        .broadcast(&command, Priority::HIGH)
+                        .unwrap()
+                        .iter(),
+                );
+            }
+        }
+        for frame in &out {
+            theirs.send(frame).unwrap();
+        }
+        now_us
+    }
+}
+
+fn own() -> OwnNode {
+    OwnNode {
+        node_id: NodeId::new(OUR_NODE).unwrap(),
+        unique_id: [0x42; 16],
+        name: BoundedBytes::new(b"org.quadrig.esc-bridge").unwrap(),
+        software_version: SoftwareVersion::default(),
+    }
+}
+
+const CONFIG: PreArmConfig = PreArmConfig {
+    esc_map: EscMap::IDENTITY,
+    stale_ms: 30,
+    wall_per_sim: 1.0,
+};
+
+fn allocator(dir: &std::path::Path) -> AllocatorSetup {
+    AllocatorSetup {
+        table: AllocationTable::default(),
+        path: dir.join("allocation.toml"),
+        discovery_us: esc_bridge::dronecan::node::DEFAULT_DISCOVERY_US,
+    }
+}
+
+fn run(
+    emulator: EscEmulator,
+    others: Others,
+    allocator: Option<AllocatorSetup>,
+) -> Result<Option<esc_bridge::bring_up::BringUp>, BringUpError> {
+    let (ours, theirs) = LoopbackBus::pair();
+    let mut node = BusNode::new(
+        ours,
+        bench_clock(emulator, theirs, others),
+        own(),
+        allocator,
+    );
+    bring_up(&mut node, &CONFIG, || false)
+}
+
+#[test]
+fn four_static_escs_pass_after_the_shortest_listening() {
+    let found = run(emulator(4, 20, false), Others::default(), None)
+        .unwrap()
+        .unwrap();
+    let nodes: Vec<u8> = found.motors.iter().map(|motor| motor.node).collect();
+    assert_eq!(nodes, [20, 21, 22, 23]);
+    for motor in &found.motors {
+        assert!((motor.rate_hz - 50.0).abs() < 2.0, "{motor:?}");
+        assert_eq!(
+            motor.name.as_deref().map(str::as_bytes),
+            Some(esc_bridge::emulator::EMULATED_NODE_NAME)
+        );
+    }
+    assert!(
+        (LISTEN_MIN_US..LISTEN_MIN_US + 100_000).contains(&found.listened_us),
+        "{} µs",
+        found.listened_us
+    );
+}
+
+#[test]
+fn escs_out_of_the_box_get_ids_from_our_allocator_and_then_pass() {
+    let dir = std::env::temp_dir().join(format!("bring-up-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let found = run(
+        build_emulator(4, 20, true, true),
+        Others::default(),
+        Some(allocator(&dir)),
+    )
+    .unwrap()
+    .unwrap();
+    let mut nodes: Vec<u8> = found.motors.iter().map(|motor| motor.node).collect();
+    nodes.sort_unstable();
+    assert_eq!(nodes, [122, 123, 124, 125]);
+    assert_eq!(
+        found
+            .notes
+            .iter()
+            .filter(|note| note.contains("(new)"))
+            .count(),
+        4,
+        "{:?}",
+        found.notes
+    );
+    assert!(
+        found.listened_us < LISTEN_MAX_US,
+        "{} µs",
+        found.listened_us
+    );
+    assert!(dir.join("allocation.toml").exists());
+    let _ = std::fs::remove_dir_all(dir);
+}
+
+fn refused(
+    result: Result<Option<esc_bridge::bring_up::BringUp>, BringUpError>,
+) -> Vec<PreArmProblem> {
+    match result {
+        Err(BringUpError::Refused {
+            refusal,
+            listened_ms,
+        }) => {
+            assert!(listened_ms * 1000 >= LISTEN_MAX_US, "{listened_ms} ms");
+            refusal.problems
+        }
+        Err(other) => panic!("expected a refusal: {other}"),
+        Ok(_) => panic!("expected a refusal, the checks passed"),
+    }
+}
+
+#[test]
+fn escs_waiting_for_an_id_without_an_allocator_are_named() {
+    let problems = refused(run(emulator(4, 20, true), Others::default(), None));
+    assert_eq!(problems.len(), 5, "{problems:?}");
+    assert!(matches!(
+        problems[0],
+        PreArmProblem::Missing {
+            motor: 0,
+            esc_index: 0
+        }
+    ));
+    assert!(
+        matches!(&problems[4], PreArmProblem::WaitingForId { .. }),
+        "{problems:?}"
+    );
+}
+
+#[test]
+fn a_missing_esc_index_is_named() {
+    let problems = refused(run(emulator(3, 20, false), Others::default(), None));
+    assert_eq!(
+        problems,
+        [PreArmProblem::Missing {
+            motor: 3,
+            esc_index: 3
+        }]
+    );
+}
+
+#[test]
+fn another_raw_command_sender_is_refused() {
+    let others = Others { commander: Some(1) };
+    let problems = refused(run(emulator(4, 20, false), others, None));
+    assert_eq!(problems, [PreArmProblem::OtherSender { node: 1 }]);
+}
+
+#[test]
+fn an_esc_on_our_node_id_is_a_conflict() {
+    match run(emulator(4, OUR_NODE, false), Others::default(), None) {
+        Err(BringUpError::Node(BusNodeError::Conflict(conflict))) => {
+            assert_eq!(conflict.node_id.get(), OUR_NODE)
+        }
+        Err(other) => panic!("expected a conflict: {other}"),
+        Ok(_) => panic!("expected a conflict, the checks passed"),
+    }
+}
+
+#[test]
+fn a_stop_signal_ends_the_listening() {
+    let (ours, theirs) = LoopbackBus::pair();
+    let mut node = BusNode::new(
+        ours,
+        bench_clock(emulator(4, 20, false), theirs, Others::default()),
+        own(),
+        None,
+    );
+    let mut polls = 0;
+    let result = bring_up(&mut node, &CONFIG, || {
+        polls += 1;
+        polls > 10
+    });
+    assert!(matches!(result, Ok(None)));
+}
