@@ -41,6 +41,17 @@ pub enum LinkError {
         /// How long the send retried, µs.
         waited_us: u64,
     },
+    /// The interface is down (`ENETDOWN`): taken down by someone, or its
+    /// driver stopped it.
+    #[error(
+        "CAN interface {interface} is down ({what}): bring it back up (`ip link set {interface} up`); on a real controller also check `ip -details link show {interface}` for BUS-OFF and its restart-ms"
+    )]
+    InterfaceDown {
+        /// The interface.
+        interface: String,
+        /// What was being done, e.g. `cannot send a frame`.
+        what: &'static str,
+    },
     /// The other end of the link went away. No backend in this crate
     /// returns it at present.
     #[error("CAN peer disconnected")]

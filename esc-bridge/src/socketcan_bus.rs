@@ -88,6 +88,12 @@ impl SocketCanBus {
     }
 
     fn io_error(&self, what: &'static str, source: std::io::Error) -> LinkError {
+        if source.raw_os_error() == Some(libc::ENETDOWN) {
+            return LinkError::InterfaceDown {
+                interface: self.interface.clone(),
+                what,
+            };
+        }
         LinkError::Io {
             interface: self.interface.clone(),
             what,

@@ -325,3 +325,81 @@ fn issue_15_vcan_a_silent_controller_holds_zero_then_disarms() {
 fn issue_15_vcan_an_offline_esc_holds_zero_then_disarms() {
     way_out(WayOut::EscOffline);
 }
+
+/// `ip link set IFACE up|down`.
+fn set_link(iface: &str, state: &str) {
+    let status = Command::new("ip")
+        .args(["link", "set", iface, state])
+        .status()
+        .unwrap_or_else(|error| panic!("cannot run ip: {error}"));
+    assert!(status.success(), "ip link set {iface} {state}: {status}");
+}
+
+/// Brings the interface back up however the test ends: the tests after
+/// it need the bus.
+struct LinkBackUp(String);
+
+impl Drop for LinkBackUp {
+    fn drop(&mut self) {
+        let _ = Command::new("ip")
+            .args(["link", "set", &self.0, "up"])
+            .status();
+    }
+}
+
+#[test]
+fn issue_15_vcan_an_interface_going_down_mid_run_is_named_and_the_stop_still_tried() {
+    let _serial = serial();
+    require_bus();
+    let rig_id = unique_rig_id("vcan_link_down");
+    let dir = scratch_dir("vcan-link-down");
+    let out = dir.join("run");
+    let period_us = VM_PERIOD_US.to_string();
+    let scenario = scenario_path("hover-pulse");
+    let iface = interface();
+    let mut launcher = Reaped::new(
+        Command::new(rig_binary())
+            .args(["run", scenario.to_str().unwrap()])
+            .args(["--out", out.to_str().unwrap(), "--rig-id", &rig_id])
+            .args(["--can", &iface, "--ready-timeout-s", "25"])
+            .args(["--mode", "realtime", "--period-us", &period_us])
+            .args(["--duration-s", "60", "--peer-timeout-ms", "2000"])
+            .args(["--esc-offline-ms", "1000", "--spin-us", "0"])
+            .stdout(Stdio::null())
+            .stderr(Stdio::from(
+                std::fs::File::create(dir.join("rig.stderr")).unwrap(),
+            ))
+            .spawn()
+            .unwrap(),
+    );
+    wait_for_line(
+        &out.join("logs/esc-sim.log"),
+        "esc-sim: armed",
+        launcher.child(),
+        Duration::from_secs(60),
+    );
+    std::thread::sleep(Duration::from_secs(1));
+    let bridge_pid = child_pid(launcher.child().id(), "esc-bridge");
+    let _back_up = LinkBackUp(iface.clone());
+    set_link(&iface, "down");
+    let status = wait_exit(launcher.child(), Duration::from_secs(30));
+    set_link(&iface, "up");
+    assert!(
+        !Path::new(&format!("/proc/{bridge_pid}")).exists(),
+        "esc-bridge {bridge_pid} outlived the launcher"
+    );
+    remove_rig_files(&rig_id);
+    let stderr = std::fs::read_to_string(dir.join("rig.stderr")).unwrap();
+    assert_eq!(status.code(), Some(4), "{status}\n{stderr}");
+    let down = format!("CAN interface {iface} is down");
+    assert!(stderr.contains(&down), "`{down}` not in:\n{stderr}");
+    // The bridge names it, and still tried the whole stop sequence: every
+    // step refused by a bus that is down.
+    let bridge_text = std::fs::read_to_string(out.join("logs/esc-bridge.log")).unwrap();
+    assert!(bridge_text.contains(&down), "{bridge_text}");
+    assert!(
+        bridge_text.contains("steps of the stop sequence were refused by the bus"),
+        "{bridge_text}"
+    );
+    let _ = std::fs::remove_dir_all(dir);
+}
