@@ -97,11 +97,14 @@ if [ "$build_ok" = 1 ]; then
     # criterion, and crates it shares with build scripts and proc-macros
     # (those are built for the host, apart). What must not compile here is
     # a crate of the normal dependency tree: the build above built it.
-    normal_tree=$(cargo tree --workspace -e normal,no-proc-macro --prefix none -f '{p}' 2>/dev/null |
+    normal_tree=$(cargo tree --workspace -e normal,no-proc-macro --prefix none -f '{p}' |
         awk '{print $1 " " $2}' | sort -u)
     rebuilt=$(grep -E '^ *Compiling ' "$logs/test-build.log" | grep -vF "($PWD/" |
         awk '{print $2 " " $3}' | sort -u | comm -12 - <(echo "$normal_tree") || true)
-    if [ -n "$rebuilt" ]; then
+    if [ -z "$normal_tree" ]; then
+        echo "error: \`cargo tree\` listed no dependencies: the rebuild check cannot run" >&2
+        fail_tier rebuild "cargo tree failed"
+    elif [ -n "$rebuilt" ]; then
         echo "error: the test build compiled again dependencies that \`cargo build --release --workspace\` built:" >&2
         echo "$rebuilt" >&2
         echo "a dev-dependency changes the features of a shared crate (compare \`cargo tree -e normal,build -f '{p} {f}'\` with \`-e normal,build,dev\`)" >&2
