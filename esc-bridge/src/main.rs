@@ -361,28 +361,36 @@ fn tick_loop(
         } => {
             let bus = port.bus();
             // The one place the mode is looked at: the loop is built for it.
-            let outcome = arm(bus, bridge).and_then(|()| match run.mode {
-                RunMode::Lockstep => can_ticks(
-                    shell,
-                    run,
-                    start,
-                    &Lockstep::new(run, start),
-                    ports,
-                    bus,
-                    bridge,
-                ),
-                RunMode::Realtime => can_ticks(
-                    shell,
-                    run,
-                    start,
-                    &Realtime::new(run, start),
-                    ports,
-                    bus,
-                    bridge,
-                ),
-            });
+            // A panic, which the loop is written never to raise, still
+            // leaves through the stop sequence before it unwinds further.
+            let outcome = std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| {
+                arm(bus, bridge).and_then(|()| match run.mode {
+                    RunMode::Lockstep => can_ticks(
+                        shell,
+                        run,
+                        start,
+                        &Lockstep::new(run, start),
+                        ports,
+                        bus,
+                        bridge,
+                    ),
+                    RunMode::Realtime => can_ticks(
+                        shell,
+                        run,
+                        start,
+                        &Realtime::new(run, start),
+                        ports,
+                        bus,
+                        bridge,
+                    ),
+                })
+            }));
             stop_sequence(bus, bridge);
             port.finish_log();
+            let outcome = match outcome {
+                Ok(outcome) => outcome,
+                Err(panic) => std::panic::resume_unwind(panic),
+            };
             let stats = bridge.stats();
             eprintln!(
                 "esc-bridge: CAN {interface}: {} frames sent, {} received, {} esc.Status, {} CRC errors, {} malformed, {} out of sequence, {} lost to receive-queue overflow, {} unexpected, {} send errors, {} stale ESC-ticks",

@@ -438,6 +438,7 @@ fn lockstep_matches_run_without_can(name: &str, duration_s: &str, limits: &[&str
     let dropped = capture.dropped();
     stop::assert_stop_on_bus(
         &stop::stop_seen(&census_bus, None),
+        dropped,
         "end of the run, candump",
     );
     let expected_commands = ticks + stop_zeros;

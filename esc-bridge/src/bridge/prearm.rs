@@ -5,7 +5,7 @@
 //! - every mapped ESC index is reported by exactly one node, and that node
 //!   is OPERATIONAL and not in error;
 //! - it reports often enough for `--esc-stale-ms`: at least one esc.Status
-//!   per stale limit;
+//!   per stale limit, measured over at least [`MIN_REPORTS`] reports;
 //! - no other node sends RawCommand (a flight controller left on the bus
 //!   would fight the bridge's commands);
 //! - no node is still waiting for a node ID.
@@ -18,6 +18,10 @@ use rig_msgs::MOTOR_COUNT;
 use crate::dronecan::node::{CensusReport, NodeReport};
 
 use super::EscMap;
+
+/// Fewest esc.Status reports a rate is measured from: two close together
+/// would pass an ESC that reports far too rarely.
+pub const MIN_REPORTS: u64 = 5;
 
 /// What the checks compare against.
 #[derive(Clone, Copy, Debug)]
@@ -80,7 +84,7 @@ pub enum PreArmProblem {
     #[error(
         "motor {motor}: node {node} reports ESC index {esc_index} at {rate}, slower than one esc.Status per --esc-stale-ms {stale_ms} ({needed_hz:.1} Hz); raise the ESC's telemetry rate or --esc-stale-ms",
         motor = motor + 1,
-        rate = match rate_hz { Some(hz) => format!("{hz:.1} Hz"), None => "fewer than two reports".to_string() }
+        rate = match rate_hz { Some(hz) => format!("{hz:.1} Hz"), None => format!("fewer than {MIN_REPORTS} reports") }
     )]
     TooSlow {
         /// The motor, 0-based.
@@ -89,7 +93,8 @@ pub enum PreArmProblem {
         esc_index: u8,
         /// The node reporting it.
         node: u8,
-        /// Its rate in simulated time, Hz (none from fewer than two).
+        /// Its rate in simulated time, Hz (none from fewer than
+        /// [`MIN_REPORTS`]).
         rate_hz: Option<f64>,
         /// The stale limit, ms.
         stale_ms: u64,
@@ -164,7 +169,10 @@ pub fn check(
                 node.escs
                     .iter()
                     .find(|esc| esc.esc_index == esc_index)
-                    .map(|esc| (node, esc.rate_hz.map(|hz| hz * config.wall_per_sim)))
+                    .map(|esc| {
+                        let rate_hz = esc.rate_hz.filter(|_| esc.count >= MIN_REPORTS);
+                        (node, rate_hz.map(|hz| hz * config.wall_per_sim))
+                    })
             })
             .collect();
         let (node, rate_hz) = match reporters.as_slice() {
@@ -337,6 +345,25 @@ mod tests {
         };
         assert!(check(&report, &slowed).is_ok());
         assert_eq!(check(&report, &CONFIG).unwrap_err().problems.len(), 4);
+    }
+
+    #[test]
+    fn a_rate_from_too_few_reports_is_not_taken() {
+        let mut report = bench();
+        report.nodes[1].escs[0].count = MIN_REPORTS - 1;
+        let problems = check(&report, &CONFIG).unwrap_err().problems;
+        assert!(
+            matches!(
+                problems[..],
+                [PreArmProblem::TooSlow {
+                    node: 124,
+                    rate_hz: None,
+                    ..
+                }]
+            ),
+            "{problems:?}"
+        );
+        assert!(problems[0].to_string().contains("at fewer than 5 reports"));
     }
 
     #[test]

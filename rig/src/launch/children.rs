@@ -32,13 +32,14 @@ fn grace(role: ProcessRole, can: bool) -> Duration {
 }
 
 /// The bridge on CAN ESCs in realtime listens to the bus before it reports
-/// ready ([`esc_bridge::bring_up`]): its ready deadline is that much later.
+/// ready ([`esc_bridge::bring_up`]): its ready deadline is that much later,
+/// and a second more, so that its own refusal, named, comes first.
 fn listening(role: ProcessRole, run: &ResolvedRun, can: bool) -> Duration {
     if role == ProcessRole::EscBridge && can && run.plan.mode == RunMode::Realtime {
         let wall_per_sim = run.plan.period_ns as f64 / rig_msgs::TICK_PERIOD_NS as f64;
         Duration::from_micros(
             (esc_bridge::bring_up::LISTEN_MAX_US as f64 * wall_per_sim).ceil() as u64,
-        )
+        ) + Duration::from_secs(1)
     } else {
         Duration::ZERO
     }

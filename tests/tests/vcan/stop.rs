@@ -111,16 +111,20 @@ pub(crate) fn assert_full_stop(seen: &StopSeen, what: &str) {
     assert_eq!((seen.disarmed, seen.safety_on), (3, 3), "{what}: {seen:?}");
 }
 
-/// What candump must still show of it: zeros for most of the 300 ms and
-/// at least one disarm after them.
-pub(crate) fn assert_stop_on_bus(seen: &StopSeen, what: &str) {
+/// What candump must still show of it, having lost `dropped` frames (it
+/// falls behind in the emulated VM; once it saw 2 of the 6 disarm frames,
+/// and 139 zeros of about 250): zeros for most of the 300 ms, at least one
+/// disarm after them, and all six disarms but for what it lost.
+pub(crate) fn assert_stop_on_bus(seen: &StopSeen, dropped: u64, what: &str) {
     assert!(
         seen.zero_span_s >= 0.25,
         "{what}: candump saw zeros for less than 250 ms: {seen:?}"
     );
+    let disarms = (seen.disarmed + seen.safety_on) as u64;
+    assert!(disarms >= 1, "{what}: candump saw no disarm: {seen:?}");
     assert!(
-        seen.disarmed >= 1 && seen.safety_on >= 1,
-        "{what}: candump saw no disarm: {seen:?}"
+        disarms + dropped >= 2 * u64::from(esc_bridge::bridge::DISARM_REPEATS),
+        "{what}: candump saw {disarms} disarm frames and dropped only {dropped}: {seen:?}"
     );
 }
 
@@ -292,7 +296,7 @@ fn way_out(way: WayOut) {
     let from_bridge = stop_seen(&census(&logged.sent_by(BRIDGE_NODE_ID)), None);
     assert_full_stop(&from_bridge, &format!("{way:?}, the bridge's log"));
     let on_bus = stop_seen(&census(&capture.sent_by(BRIDGE_NODE_ID)), None);
-    assert_stop_on_bus(&on_bus, &format!("{way:?}, candump"));
+    assert_stop_on_bus(&on_bus, capture.dropped(), &format!("{way:?}, candump"));
     eprintln!("{way:?}: bridge log {from_bridge:?}; candump {on_bus:?}");
     // The emulated ESCs saw it, where they outlived the run's end.
     if !matches!(way, WayOut::EscOffline | WayOut::LauncherKilled) {
