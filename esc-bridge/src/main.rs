@@ -251,12 +251,14 @@ fn setup(shell: &Shell, run: &RunPlan, setup: EscSetup) -> Result<(Backend, Port
     let backend = match &setup.can {
         None => Backend::Simulated(SimEscBank::from_setup(&setup)),
         Some(can) => {
-            let bridge = Box::new(CanEscBridge::new(bridge_config(&setup, can)?));
+            let config = bridge_config(&setup, can)?;
+            let node_id = config.node_id;
+            let bridge = Box::new(CanEscBridge::new(config));
             let mut port = CanPort::open(&can.interface, can.can_log.as_deref())?;
             // Lockstep runs on the emulator alone, which speaks only when
             // commanded: there is nothing to listen to before tick 0.
             if run.mode == RunMode::Realtime {
-                listen_before_arming(&mut port, can, run)?;
+                listen_before_arming(&mut port, can, node_id, run)?;
             }
             Backend::Can {
                 bridge,
@@ -274,15 +276,10 @@ fn setup(shell: &Shell, run: &RunPlan, setup: EscSetup) -> Result<(Backend, Port
 fn listen_before_arming(
     port: &mut CanPort,
     can: &CanSetup,
+    node_id: NodeId,
     run: &RunPlan,
 ) -> Result<(), ProcessError> {
     let failed = esc_link(0);
-    let node_id = NodeId::new(can.node_id).map_err(|source| {
-        failed(CanSideError::NodeId {
-            node_id: can.node_id,
-            source,
-        })
-    })?;
     let own = quadrig_node(node_id, "esc-bridge").map_err(|e| failed(CanSideError::OwnNode(e)))?;
     let allocator = match &can.allocation_table {
         Some(path) => {
