@@ -4,7 +4,8 @@
 #    esc-bridge --can + esc-sim on vcan0, in the same session, alternating,
 #    so the per-tick cost the CAN path adds is their difference;
 #  - the bus load a realtime run puts on a 1 Mbit/s bus (`rig can-load` on
-#    the bridge's --can-log), at the default esc.Status rate (100 Hz/ESC).
+#    the bridge's --can-log), with esc.Status at 100 Hz per ESC (twice
+#    AP_Periph's default of 50 Hz: the load with margin).
 #    The realtime run is slowed to 5 ms per 1 ms tick (--period-us 5000),
 #    which the VM can hold, and can-load scales its log back to real time.
 # Runs on the host's vcan0 or inside the VM of scripts/with-vcan.sh (where
@@ -40,7 +41,7 @@ done
 # deadline quality).
 "$rig" run scenarios/hover-pulse.toml --mode realtime --period-us 5000 --duration-s 10 \
     --rig-id bench --peer-timeout-ms 5000 --esc-offline-ms 5000 --spin-us 0 \
-    --can vcan0 --can-log "$out/realtime-can.log" --out "$out/realtime" >/dev/null
+    --can vcan0 --esc-status-rate-hz 100 --can-log "$out/realtime-can.log" --out "$out/realtime" >/dev/null
 "$rig" can-load --period-us 5000 "$out/realtime-can.log"
 EOF
 

@@ -14,7 +14,10 @@
 //!   GetNodeInfo, the allocation server) around the node services.
 //! - [`bring_up`]: the bridge's listening before a realtime run on CAN
 //!   ESCs: census, allocation, pre-arm checks.
+//! - [`calibration`]: ESCs' fitted throttle → speed curves, and their file.
 //! - [`busload`]: bit times per frame and bus load of a frame log.
+//! - [`motor_drive`]: the bench tools' throttle plans (motor test,
+//!   calibration): arming, limits, the stop sequence, what the ESCs said.
 //! - [`setup`]: the resolved configuration the `esc-bridge` process gets.
 //! - [`state_file`]: the small files kept between runs, written whole.
 
@@ -24,9 +27,11 @@ pub mod bridge;
 pub mod bring_up;
 pub mod bus_node;
 pub mod busload;
+pub mod calibration;
 pub mod dronecan;
 pub mod emulator;
 pub mod link;
+pub mod motor_drive;
 pub mod setup;
 pub mod sim;
 pub mod socketcan_bus;

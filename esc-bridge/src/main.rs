@@ -25,7 +25,7 @@ use std::time::{Duration, SystemTime, UNIX_EPOCH};
 
 use esc_bridge::SimEscBank;
 use esc_bridge::bridge::prearm::PreArmConfig;
-use esc_bridge::bridge::{BridgeConfig, CanEscBridge};
+use esc_bridge::bridge::{BridgeConfig, CanEscBridge, CommandScaling};
 use esc_bridge::bring_up::bring_up;
 use esc_bridge::bus_node::{AllocatorSetup, BusNode, load_table, quadrig_node};
 use esc_bridge::dronecan::NodeId;
@@ -176,7 +176,12 @@ fn bridge_config(setup: &EscSetup, can: &CanSetup) -> Result<BridgeConfig, Proce
     Ok(BridgeConfig {
         node_id,
         esc_map: can.esc_map,
-        max_speed_rad_s: setup.motor.max_speed_rad_s,
+        scaling: match can.throttle_curves {
+            Some(curves) => CommandScaling::Calibrated { curves },
+            None => CommandScaling::Linear {
+                max_speed_rad_s: setup.motor.max_speed_rad_s,
+            },
+        },
         initial_speed_rad_s: setup.initial_speed_rad_s,
         stale_after_ticks: ticks(can.esc_stale_ms),
         offline_after_ticks: ticks(can.esc_offline_ms),

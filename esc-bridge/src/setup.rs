@@ -9,8 +9,9 @@ use serde::{Deserialize, Deserializer, Serialize, Serializer};
 use rig_msgs::{RunMode, TICK_PERIOD_NS, TICK_PERIOD_S};
 
 use crate::bridge::{EscMap, ThrottleLimits};
+use crate::calibration::ThrottleCurve;
 use crate::emulator::{EmulatorConfig, EmulatorConfigError, EscEmulator};
-use crate::sim::MotorParams;
+use crate::sim::{MotorParams, MotorResponse};
 
 /// The ESC process's resolved configuration.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
@@ -47,6 +48,10 @@ pub struct CanSetup {
     pub esc_offline_ms: u64,
     /// The throttle cap and slew limit every RawCommand passes.
     pub throttle: ThrottleLimits,
+    /// Each motor's throttle → speed curve, in motor order, from the
+    /// calibration file (`rig run --esc-calibration`); none: RawCommand is
+    /// scaled linearly to the top speed, as the simulated bank takes it.
+    pub throttle_curves: Option<[ThrottleCurve; rig_msgs::MOTOR_COUNT]>,
     /// Realtime: the allocation table of the bridge's allocation server,
     /// which runs while the bridge listens before the run; none: the
     /// server is off.
@@ -64,14 +69,18 @@ fn esc_map_parse<'de, D: Deserializer<'de>>(deserializer: D) -> Result<EscMap, D
 }
 
 /// Defaults of the emulated ESCs: four nodes from node ID 20, AP_Periph's
-/// 200 ms command timeout, a 4S pack, telemetry at 100 Hz.
+/// 200 ms command timeout, a 4S pack, telemetry at 50 Hz (AP_Periph's
+/// `ESC_TELEM_RATE` default).
 pub mod emulator_defaults {
     /// ESC nodes.
     pub const ESC_COUNT: u8 = 4;
     /// Node ID of ESC index 0.
     pub const FIRST_NODE_ID: u8 = 20;
     /// esc.Status rate per ESC in realtime, Hz.
-    pub const STATUS_RATE_HZ: u32 = 100;
+    pub const STATUS_RATE_HZ: u32 = 50;
+    /// Thrust expo of `--motor throttle` (ArduPilot's `MOT_THST_EXPO`
+    /// default).
+    pub const THRUST_EXPO: f64 = 0.65;
     /// A motor stops when its last command is this old, ms (AP_Periph's
     /// `ESC_CMD_TIMO` default).
     pub const COMMAND_TIMEOUT_MS: u64 = 200;
@@ -107,6 +116,10 @@ pub struct EmulatorSetup {
     pub state_file: Option<PathBuf>,
     /// The scenario's motor model.
     pub motor: MotorParams,
+    /// What a RawCommand means to the emulated ESCs: `speed` (a set-point,
+    /// the simulated bank's model) or `throttle` (with a thrust expo in
+    /// 0..=1, as real open-loop ESCs).
+    pub motor_response: MotorResponse,
     /// Rotor speed at start-up, rad/s (the scenario's hover speed).
     pub initial_speed_rad_s: f64,
     /// Realtime: esc.Status rate per ESC, Hz of emulated time; divides 1000.
@@ -153,6 +166,9 @@ pub enum EmulatorSetupError {
     /// A supply voltage outside 0..=100 V (or not a number).
     #[error("a supply voltage of {0} V is outside 0..=100 V")]
     SupplyVoltage(f32),
+    /// A thrust expo outside 0..=1 (or not a number).
+    #[error("a thrust expo of {0} is outside 0..=1")]
+    ThrustExpo(f64),
     /// A duration outside (0, 86400] s (or not a number).
     #[error("a duration of {0} s is outside (0, 86400] s")]
     Duration(f64),
@@ -174,6 +190,7 @@ impl EmulatorSetup {
             dynamic_node_ids: false,
             state_file: None,
             motor,
+            motor_response: MotorResponse::Speed,
             initial_speed_rad_s,
             status_rate_hz: emulator_defaults::STATUS_RATE_HZ,
             command_timeout_ms: emulator_defaults::COMMAND_TIMEOUT_MS,
@@ -204,6 +221,11 @@ impl EmulatorSetup {
         if !(self.supply_voltage_v.is_finite() && (0.0..=100.0).contains(&self.supply_voltage_v)) {
             return Err(EmulatorSetupError::SupplyVoltage(self.supply_voltage_v));
         }
+        if let MotorResponse::Throttle { thrust_expo } = self.motor_response
+            && !(0.0..=1.0).contains(&thrust_expo)
+        {
+            return Err(EmulatorSetupError::ThrustExpo(thrust_expo));
+        }
         if let Some(seconds) = self.duration_s
             && !(seconds.is_finite() && seconds > 0.0 && seconds <= 86_400.0)
         {
@@ -215,6 +237,7 @@ impl EmulatorSetup {
             dynamic_node_ids: self.dynamic_node_ids,
             restored: Vec::new(),
             motor: self.motor,
+            response: self.motor_response,
             initial_speed_rad_s: self.initial_speed_rad_s,
             dt_s: TICK_PERIOD_S,
             command_timeout_ticks: self.command_timeout_ms * 1_000_000 / TICK_PERIOD_NS,

@@ -65,16 +65,54 @@ pub fn rpm_to_speed(rpm: i32) -> f64 {
     f64::from(rpm) * RAD_S_PER_RPM
 }
 
+/// What an ESC makes of a RawCommand: the steady rotor speed it drives
+/// the motor to.
+#[derive(Clone, Copy, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
+#[serde(tag = "kind", rename_all = "snake_case", deny_unknown_fields)]
+pub enum MotorResponse {
+    /// A speed set-point, linear in 0..=`max_speed_rad_s` with the idle
+    /// floor ([`raw_to_speed`]): the simulated bank's model, so a lockstep
+    /// run through emulated ESCs is bit-identical to one without CAN.
+    Speed,
+    /// Throttle (PWM duty) of an open-loop ESC, as real DroneCAN ESCs take
+    /// RawCommand: thrust is about (1 − e)·t + e·t² of full thrust at
+    /// throttle t (the shape ArduPilot's `MOT_THST_EXPO` models), and thrust
+    /// goes with ω², so the steady speed is
+    /// `max_speed_rad_s`·√((1 − e)·t + e·t²), with no idle floor.
+    Throttle {
+        /// The thrust curve's expo e, 0..=1 (ArduPilot's default 0.65; 0 is
+        /// thrust linear in throttle).
+        thrust_expo: f64,
+    },
+}
+
+impl MotorResponse {
+    /// The steady speed for RawCommand `raw`, rad/s.
+    pub fn steady_speed_rad_s(&self, raw: i16, params: &MotorParams) -> f64 {
+        match *self {
+            Self::Speed => raw_to_speed(raw, params.min_speed_rad_s, params.max_speed_rad_s),
+            Self::Throttle { thrust_expo } => {
+                if raw <= 0 {
+                    return 0.0;
+                }
+                let t = f64::from(raw.min(RAW_COMMAND_MAX)) / f64::from(RAW_COMMAND_MAX);
+                params.max_speed_rad_s * ((1.0 - thrust_expo) * t + thrust_expo * t * t).sqrt()
+            }
+        }
+    }
+}
+
 /// One ESC and its motor: first-order speed response to RawCommand.
 ///
 /// The motor responds to the command of tick k during the step from k to
-/// k+1: ω(t) = c + (ω₀ − c)·e^(−t/τ). [`Motor::step`] returns the exact mean
-/// of ω over the step, so the command has an effect in the same step (no
-/// extra tick of delay) and the result does not depend on where in the step
-/// the thrust is sampled.
+/// k+1: ω(t) = c + (ω₀ − c)·e^(−t/τ), c the [`MotorResponse`]'s steady
+/// speed. [`Motor::step`] returns the exact mean of ω over the step, so the
+/// command has an effect in the same step (no extra tick of delay) and the
+/// result does not depend on where in the step the thrust is sampled.
 #[derive(Clone, Copy, Debug)]
 pub struct Motor {
     params: MotorParams,
+    response: MotorResponse,
     speed_rad_s: f64,
     /// e^(−dt/τ).
     decay: f64,
@@ -83,8 +121,19 @@ pub struct Motor {
 }
 
 impl Motor {
-    /// A motor at `initial_speed_rad_s`, stepped every `dt_s`.
+    /// A motor at `initial_speed_rad_s`, stepped every `dt_s`, taking
+    /// RawCommand as a speed set-point ([`MotorResponse::Speed`]).
     pub fn new(params: MotorParams, initial_speed_rad_s: f64, dt_s: f64) -> Self {
+        Self::with_response(params, MotorResponse::Speed, initial_speed_rad_s, dt_s)
+    }
+
+    /// A motor with the steady speeds of `response`.
+    pub fn with_response(
+        params: MotorParams,
+        response: MotorResponse,
+        initial_speed_rad_s: f64,
+        dt_s: f64,
+    ) -> Self {
         let (decay, mean_decay) = if params.time_constant_s > 0.0 {
             let decay = (-dt_s / params.time_constant_s).exp();
             (decay, params.time_constant_s / dt_s * (1.0 - decay))
@@ -93,6 +142,7 @@ impl Motor {
         };
         Self {
             params,
+            response,
             speed_rad_s: initial_speed_rad_s,
             decay,
             mean_decay,
@@ -111,11 +161,7 @@ impl Motor {
 
     /// Runs one step with RawCommand `raw`; returns the mean speed over it.
     pub fn step(&mut self, raw: i16) -> f64 {
-        let target = raw_to_speed(
-            raw,
-            self.params.min_speed_rad_s,
-            self.params.max_speed_rad_s,
-        );
+        let target = self.response.steady_speed_rad_s(raw, &self.params);
         let start = self.speed_rad_s;
         self.speed_rad_s = target + (start - target) * self.decay;
         target + (start - target) * self.mean_decay
@@ -226,6 +272,35 @@ mod tests {
         // ∫₀^τ ω dt / τ = c + (ω₀ − c)(1 − e⁻¹).
         let expected_mean = target + (500.0 - target) * (1.0 - (-1.0f64).exp());
         assert!((mean_sum / 20.0 - expected_mean).abs() <= RAD_S_PER_RPM / 2.0);
+    }
+
+    #[test]
+    fn throttle_response_settles_on_the_thrust_curve() {
+        let response = MotorResponse::Throttle { thrust_expo: 0.65 };
+        let mut motor = Motor::with_response(PARAMS, response, 0.0, 0.001);
+        let raw = (0.5 * f64::from(RAW_COMMAND_MAX)).round() as i16;
+        let t = f64::from(raw) / f64::from(RAW_COMMAND_MAX);
+        // Thrust ∝ ω² = ω_max²·((1 − e)·t + e·t²).
+        let steady = 1000.0 * (0.35 * t + 0.65 * t * t).sqrt();
+        for _ in 0..600 {
+            motor.step(raw);
+        }
+        // 30 time constants: e^−30 of the step is left.
+        assert!((motor.speed_rad_s() - steady).abs() < 1e-6);
+        // Through zero at zero, full speed at full throttle, rising between,
+        // no idle floor.
+        assert_eq!(response.steady_speed_rad_s(0, &PARAMS), 0.0);
+        assert_eq!(
+            response.steady_speed_rad_s(RAW_COMMAND_MAX, &PARAMS),
+            1000.0
+        );
+        assert!(response.steady_speed_rad_s(1, &PARAMS) < PARAMS.min_speed_rad_s);
+        let mut previous = 0.0;
+        for raw in (0..=RAW_COMMAND_MAX).step_by(97) {
+            let speed = response.steady_speed_rad_s(raw, &PARAMS);
+            assert!(speed >= previous);
+            previous = speed;
+        }
     }
 
     #[test]

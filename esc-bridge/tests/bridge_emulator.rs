@@ -5,8 +5,8 @@
 use std::time::Duration;
 
 use esc_bridge::bridge::{
-    BridgeConfig, BridgeError, CanEscBridge, EscMap, EscMapError, MAX_THROTTLE_SLEW_PER_S,
-    ThrottleLimits, ZERO_HOLD_US,
+    BridgeConfig, BridgeError, CanEscBridge, CommandScaling, EscMap, EscMapError,
+    MAX_THROTTLE_SLEW_PER_S, ThrottleLimits, ZERO_HOLD_US,
 };
 use esc_bridge::dronecan::{
     ArmingStatus, CanFrame, EscStatus, Message, NodeId, NodeStatus, Priority, RawCommand, Receiver,
@@ -14,6 +14,7 @@ use esc_bridge::dronecan::{
 };
 use esc_bridge::emulator::{EmulatorConfig, EscEmulator, Event};
 use esc_bridge::link::{CanBus, ForeignFrame, LoopbackBus, Received};
+use esc_bridge::sim::MotorResponse;
 use esc_bridge::{MotorParams, SimEscBank};
 use rig_msgs::{MOTOR_COUNT, MotorCommand, Stamp};
 
@@ -29,7 +30,9 @@ fn bridge_config(esc_map: EscMap) -> BridgeConfig {
     BridgeConfig {
         node_id: NodeId::new(10).expect("node id"),
         esc_map,
-        max_speed_rad_s: MOTOR.max_speed_rad_s,
+        scaling: CommandScaling::Linear {
+            max_speed_rad_s: MOTOR.max_speed_rad_s,
+        },
         initial_speed_rad_s: HOVER,
         stale_after_ticks: 30,
         offline_after_ticks: 250,
@@ -47,6 +50,7 @@ fn emulator_config() -> EmulatorConfig {
         esc_count: 4,
         first_node_id: 20,
         motor: MOTOR,
+        response: MotorResponse::Speed,
         initial_speed_rad_s: HOVER,
         dt_s: DT,
         command_timeout_ticks: 200,
@@ -332,6 +336,7 @@ fn the_emulator_holds_a_command_for_the_timeout_then_stops() {
 #[test]
 fn an_unarmed_emulator_keeps_its_motors_stopped() {
     let mut emulator = EscEmulator::new(EmulatorConfig {
+        response: MotorResponse::Speed,
         initial_speed_rad_s: 0.0,
         ..emulator_config()
     })

@@ -13,7 +13,7 @@ use esc_bridge::dronecan::{
 };
 use esc_bridge::emulator::{EmulatorConfig, EscEmulator, SavedParams, emulated_unique_id};
 use esc_bridge::link::{CanBus, LoopbackBus, Received};
-use esc_bridge::sim::MotorParams;
+use esc_bridge::sim::{MotorParams, MotorResponse};
 
 const OUR_NODE: u8 = 10;
 /// Every reading of the clock moves it this far.
@@ -55,6 +55,7 @@ fn build_emulator(
             max_speed_rad_s: 1000.0,
             time_constant_s: 0.02,
         },
+        response: MotorResponse::Speed,
         initial_speed_rad_s: 0.0,
         dt_s: 0.001,
         command_timeout_ticks: 200,

@@ -17,7 +17,7 @@ use esc_bridge::dronecan::{
 };
 use esc_bridge::emulator::{EMULATED_NODE_NAME, EmulatorConfig, EscEmulator, emulated_unique_id};
 use esc_bridge::link::{CanBus, LoopbackBus, Received};
-use esc_bridge::sim::MotorParams;
+use esc_bridge::sim::{MotorParams, MotorResponse};
 
 const MOTOR: MotorParams = MotorParams {
     min_speed_rad_s: 100.0,
@@ -82,6 +82,7 @@ fn the_census_finds_every_emulated_esc_with_its_info_and_rate() {
         esc_count: 4,
         first_node_id: 20,
         motor: MOTOR,
+        response: MotorResponse::Speed,
         initial_speed_rad_s: 0.0,
         dt_s: 0.001,
         command_timeout_ticks: 200,

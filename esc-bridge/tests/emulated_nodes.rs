@@ -17,7 +17,7 @@ use esc_bridge::emulator::{
     EmulatorConfig, EmulatorState, EscEmulator, SavedParams, emulated_unique_id,
 };
 use esc_bridge::link::{CanBus, LoopbackBus, Received};
-use esc_bridge::sim::MotorParams;
+use esc_bridge::sim::{MotorParams, MotorResponse};
 
 fn id(value: u8) -> NodeId {
     NodeId::new(value).unwrap()
@@ -32,6 +32,7 @@ fn config(dynamic: bool, restored: Vec<([u8; 16], SavedParams)>) -> EmulatorConf
             max_speed_rad_s: 1000.0,
             time_constant_s: 0.0,
         },
+        response: MotorResponse::Speed,
         initial_speed_rad_s: 0.0,
         dt_s: 0.001,
         command_timeout_ticks: 200,

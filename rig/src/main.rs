@@ -35,6 +35,8 @@ fn execute(command: Command) -> Result<(), Failure> {
         Command::CanScan(args) => command::can_scan::execute(args),
         Command::CanParam(args) => command::can_param::execute(args),
         Command::EscSim(args) => command::esc_sim::execute(args),
+        Command::EscTest(args) => command::esc_test::execute(args),
+        Command::EscCalibrate(args) => command::esc_calibrate::execute(args),
         Command::Report(args) => command::report::execute(args),
     }
 }

@@ -11,6 +11,7 @@
 use std::path::PathBuf;
 use std::time::Duration;
 
+use esc_bridge::calibration::{Calibration, CalibrationError};
 use esc_bridge::setup::CanSetup;
 use rig_ipc::handover::RunPlan;
 use rig_ipc::ipc;
@@ -160,6 +161,12 @@ pub struct CanArgs {
         conflicts_with = "no_allocator"
     )]
     pub allocation_table: Option<PathBuf>,
+    /// The ESCs' throttle calibration (`rig esc-calibrate`): each motor is
+    /// sent the throttle its ESC's measured curve needs for the set-point.
+    /// Without it RawCommand is scaled linearly to the top speed, which is
+    /// right for the emulator's default motor only.
+    #[arg(long, value_name = "FILE", requires = "can")]
+    pub esc_calibration: Option<PathBuf>,
 }
 
 /// A throttle limit given in `unit` (a percentage), checked as the limits
@@ -199,10 +206,18 @@ fn parse_esc_map(text: &str) -> Result<esc_bridge::bridge::EscMap, String> {
 }
 
 impl CanArgs {
-    /// The CAN side of the ESC process's handover (none without `--can`).
-    pub fn to_setup(&self) -> Option<CanSetup> {
-        let interface = self.can.clone()?;
-        Some(CanSetup {
+    /// The CAN side of the ESC process's handover (none without `--can`),
+    /// with the calibration file read and checked against the ESC map.
+    pub fn to_setup(&self) -> Result<Option<CanSetup>, CalibrationError> {
+        let Some(interface) = self.can.clone() else {
+            return Ok(None);
+        };
+        let throttle_curves = self
+            .esc_calibration
+            .as_deref()
+            .map(|path| Calibration::load(path)?.motor_curves(&self.esc_map, path))
+            .transpose()?;
+        Ok(Some(CanSetup {
             can_log: self.can_log.clone(),
             esc_map: self.esc_map,
             node_id: self.node_id,
@@ -217,8 +232,9 @@ impl CanArgs {
                     .clone()
                     .unwrap_or_else(|| esc_bridge::bus_node::default_allocation_table(&interface))
             }),
+            throttle_curves,
             interface,
-        })
+        }))
     }
 }
 
@@ -454,11 +470,12 @@ mod tests {
             throttle_slew_pct_per_s: 1500.0,
             no_allocator: false,
             allocation_table: Some(PathBuf::from("/tmp/allocation.txt")),
+            esc_calibration: None,
         };
         round_trip(
             &run,
             ProcessRole::EscBridge,
-            scenario.esc_setup(can.to_setup()),
+            scenario.esc_setup(can.to_setup().unwrap()),
         );
     }
 

@@ -549,3 +549,85 @@ fn report_puts_the_summary_in_the_readme_and_the_tables_in_the_results_page() {
     assert_eq!(std::fs::read_to_string(&details).unwrap(), kept);
     let _ = std::fs::remove_dir_all(dir);
 }
+
+#[test]
+fn issue_15_motor_tools_refuse_high_throttle_without_a_confirmation_before_the_bus() {
+    // No CAN interface on this host: a refusal that came from the bus would
+    // be exit 4, not 2.
+    let refused = |args: &[&str], needle: &str| {
+        let output = rig(args);
+        let stderr = String::from_utf8_lossy(&output.stderr);
+        assert_eq!(output.status.code(), Some(2), "{stderr}");
+        assert!(stderr.contains(needle), "{stderr}");
+    };
+    refused(
+        &[
+            "esc-test",
+            "can0",
+            "--esc-index",
+            "0",
+            "--throttle-pct",
+            "40",
+        ],
+        "a throttle of 40.0 % is above 15 %: confirm the propellers are off with --props-off",
+    );
+    refused(
+        &[
+            "esc-test",
+            "can0",
+            "--esc-index",
+            "0",
+            "--throttle-pct",
+            "0",
+        ],
+        "a throttle of 0.0 % is outside (0, 100] %",
+    );
+    refused(
+        &["esc-test", "can0", "--esc-index", "0", "--duration-s", "60"],
+        "--duration-s 60 is outside 0.5..=30 s",
+    );
+    refused(
+        &["esc-calibrate", "can0"],
+        "a throttle of 100.0 % is above 15 %: confirm the frame is clamped down (or the propellers are off) and nobody is within reach with --secured",
+    );
+    refused(
+        &["esc-calibrate", "can0", "--secured", "--settle-s", "0"],
+        "--settle-s 0 is outside 0.1..=30 s",
+    );
+}
+
+#[test]
+fn issue_15_a_missing_or_unreadable_calibration_is_refused_before_the_run() {
+    let scenario = scenario_path("hover-pulse");
+    let dir = rig_tests::scratch_dir("cli-calibration");
+    let run = |file: &std::path::Path| {
+        rig(&[
+            "run",
+            scenario.to_str().unwrap(),
+            "--can",
+            "vcan0",
+            "--rig-id",
+            "calibration_refused",
+            "--esc-calibration",
+            file.to_str().unwrap(),
+        ])
+    };
+    let output = run(&dir.join("none.toml"));
+    let stderr = String::from_utf8_lossy(&output.stderr);
+    assert_eq!(output.status.code(), Some(2), "{stderr}");
+    assert!(stderr.contains("cannot read the calibration"), "{stderr}");
+    let partial = dir.join("partial.toml");
+    std::fs::write(
+        &partial,
+        "interface = \"can0\"\n[[esc]]\nesc_index = 0\nnode_id = 20\nunique_id = \"\"\ncurve = { a_rad2_s2 = 350000.0, b_rad2_s2 = 650000.0, max_throttle = 1.0 }\npoints = []\n",
+    )
+    .unwrap();
+    let output = run(&partial);
+    let stderr = String::from_utf8_lossy(&output.stderr);
+    assert_eq!(output.status.code(), Some(2), "{stderr}");
+    assert!(
+        stderr.contains("has no curve for ESC index 1 (motor 2); it covers 0"),
+        "{stderr}"
+    );
+    let _ = std::fs::remove_dir_all(dir);
+}

@@ -33,6 +33,8 @@ fn serial() -> std::sync::MutexGuard<'static, ()> {
         .unwrap_or_else(std::sync::PoisonError::into_inner)
 }
 
+#[path = "vcan/bench_tools.rs"]
+mod bench_tools;
 #[path = "vcan/node_services.rs"]
 mod node_services;
 #[path = "vcan/prearm.rs"]
@@ -549,7 +551,7 @@ fn realtime_flies(name: &str) {
     );
     assert_success(&output, "rig run --can --mode realtime");
     // Bus load at 1 Mbit/s of what the bridge saw (RawCommand at 1 kHz,
-    // Status at 100 Hz per ESC, heartbeats): within the 40 % budget even
+    // Status at 50 Hz per ESC, heartbeats): within the 40 % budget even
     // with worst-case bit stuffing. The log's time stamps are wall time, so
     // the load of the slowed run is scaled back to real time.
     let text = std::fs::read_to_string(dir.join("bridge-can.log")).unwrap();
@@ -576,7 +578,7 @@ fn realtime_flies(name: &str) {
     };
     let (realtime, reference) = (metrics(&out), metrics(&dir.join("sim")));
     // It flies as in lockstep. The ESCs report on their own clock (status
-    // up to 10 ms old) and a VM stall delays some ticks, so the telemetry
+    // up to 20 ms old) and a VM stall delays some ticks, so the telemetry
     // is not identical: 6 VM runs measured at most 1.1 mm (helix) and
     // 4.1 mm (hover-pulse's z) of RMSE difference. At 5 ms per tick even a
     // 250 ms stall is 50 ms of simulated time on held commands; 20 cm is
@@ -598,10 +600,10 @@ fn realtime_flies(name: &str) {
     }
     let timing = timing(&out);
     let link = &timing["esc_link"];
-    // esc.Status at 100 Hz per ESC over the run's 6 s at least (the bridge
+    // esc.Status at 50 Hz per ESC over the run's 6 s at least (the bridge
     // also counts what the ESCs sent while the rig was starting).
     let status = link["status_received"].as_u64().unwrap();
-    assert!(status >= 4 * 100 * 5, "{status} esc.Status in 6 s: {link}");
+    assert!(status >= 4 * 50 * 5, "{status} esc.Status in 6 s: {link}");
     for counter in [
         "crc_errors",
         "malformed_frames",

@@ -11,7 +11,9 @@
 //! `uavcan.equipment.safety.ArmingStatus` = FULLY_ARMED at 10 Hz, the first
 //! time before the first command.
 //!
-//! Every throttle passes the [`Limiter`] (a cap and a slew limit) before it
+//! Set-points become RawCommand values through the [`CommandScaling`]
+//! (linear, or each ESC's calibrated throttle curve). Every throttle passes
+//! the [`Limiter`] (a cap and a slew limit) before it
 //! is sent. Every way out of a run ends in the [`StopSequence`]: zero
 //! throttle for at least 300 ms, then ArmingStatus DISARMED and SafetyState
 //! SAFETY_ON.
@@ -29,11 +31,12 @@ use crate::dronecan::{
     NodeStatus, Priority, RawCommand, Receiver, RxError, SafetyState, Transmitter,
 };
 use crate::link::Received;
-use crate::sim::{rpm_to_speed, speed_to_raw};
+use crate::sim::rpm_to_speed;
 
 mod esc_map;
 mod limits;
 pub mod prearm;
+mod scaling;
 mod stop;
 
 pub use esc_map::{EscMap, EscMapError, MAX_ESC_INDEX};
@@ -41,6 +44,7 @@ pub use limits::{
     DEFAULT_THROTTLE_CAP, DEFAULT_THROTTLE_SLEW_PER_S, Limiter, MAX_THROTTLE_SLEW_PER_S,
     ThrottleLimits, ThrottleLimitsError,
 };
+pub use scaling::CommandScaling;
 pub use stop::{
     DISARM_PERIOD_US, DISARM_REPEATS, MIN_ZERO_US, STOP_SEQUENCE_US, StopSequence, StopStep,
     ZERO_HOLD_US, ZERO_PERIOD_US,
@@ -58,9 +62,9 @@ pub struct BridgeConfig {
     pub node_id: NodeId,
     /// Which RawCommand slot drives each motor.
     pub esc_map: EscMap,
-    /// Rotor speed that RawCommand 8191 stands for, rad/s (the scaling of
-    /// [`speed_to_raw`], identical to the simulated bank's).
-    pub max_speed_rad_s: f64,
+    /// How speed set-points become RawCommand values: linear (the
+    /// simulated bank's model) or through each ESC's calibrated curve.
+    pub scaling: CommandScaling,
     /// Rotor speed assumed until an ESC's first Status arrives, rad/s (the
     /// scenario's initial rotor speed).
     pub initial_speed_rad_s: f64,
@@ -235,8 +239,10 @@ impl CanEscBridge {
     /// A bridge with no telemetry yet, listening for esc.Status and
     /// NodeStatus; the first command also sends SafetyState and ArmingStatus.
     pub fn new(config: BridgeConfig) -> Self {
-        let initial_raw = speed_to_raw(config.initial_speed_rad_s, config.max_speed_rad_s);
-        let limiter = Limiter::new(&config.limits, rig_msgs::TICK_PERIOD_S, initial_raw);
+        let limiters = std::array::from_fn(|motor| {
+            let initial_raw = config.scaling.raw(motor, config.initial_speed_rad_s);
+            Limiter::new(&config.limits, rig_msgs::TICK_PERIOD_S, initial_raw)
+        });
         Self {
             transmitter: Transmitter::new(config.node_id),
             receiver: Receiver::new(&[
@@ -247,7 +253,7 @@ impl CanEscBridge {
             conflict: false,
             waiting: None,
             escs: [EscTrack::default(); MOTOR_COUNT],
-            limiters: [limiter; MOTOR_COUNT],
+            limiters,
             last_raw: [0; MOTOR_COUNT],
             stop: StopSequence::default(),
             stats: EscLinkStats::default(),
@@ -339,10 +345,11 @@ impl CanEscBridge {
         }
         let mut raw = [0i16; MOTOR_COUNT];
         for (motor, slot) in raw.iter_mut().enumerate() {
-            *slot = self.limiters[motor].apply(speed_to_raw(
-                command.rotor_speed_cmd_rad_s[motor],
-                self.config.max_speed_rad_s,
-            ));
+            *slot = self.limiters[motor].apply(
+                self.config
+                    .scaling
+                    .raw(motor, command.rotor_speed_cmd_rad_s[motor]),
+            );
         }
         let message = self.raw_command(&raw)?;
         self.push(&mut batch, &message, COMMAND_PRIORITY, "RawCommand")?;

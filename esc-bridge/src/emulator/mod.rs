@@ -3,7 +3,9 @@
 //!
 //! Each emulated ESC has its own node id (`first_node_id + index`) and ESC
 //! index (`index`, its slot in RawCommand), the same first-order motor
-//! model as the simulated bank ([`Motor`]), and behaves like an AP_Periph
+//! model as the simulated bank ([`Motor`]) taking RawCommand either as a
+//! speed set-point, as the bank does, or as throttle through a nonlinear
+//! curve, as real ESCs do ([`MotorResponse`]), and behaves like an AP_Periph
 //! ESC node:
 //! - its output stays at zero until it has received
 //!   `ardupilot.indication.SafetyState` = SAFETY_OFF and
@@ -36,7 +38,7 @@ use crate::dronecan::{
     NodeStatus, Priority, RawCommand, Receiver, SafetyState, UniqueId,
 };
 use crate::link::Received;
-use crate::sim::{Motor, MotorParams, RAW_COMMAND_MAX, speed_to_rpm};
+use crate::sim::{Motor, MotorParams, MotorResponse, RAW_COMMAND_MAX, speed_to_rpm};
 use node::EmulatedNode;
 
 /// Priority of esc.Status (VESC's CANARD_TRANSFER_PRIORITY_LOW).
@@ -56,6 +58,9 @@ pub struct EmulatorConfig {
     /// Motor limits and time constant (the scenario's, as the simulated bank
     /// uses).
     pub motor: MotorParams,
+    /// What a RawCommand means to the ESCs: a speed set-point (the
+    /// simulated bank's model) or throttle.
+    pub response: MotorResponse,
     /// Rotor speed at start-up, rad/s (the scenario's initial speed).
     pub initial_speed_rad_s: f64,
     /// Tick length, s.
@@ -203,7 +208,12 @@ impl EscEmulator {
                 .iter()
                 .find(|(id, _)| *id == unique_id)
                 .map_or(defaults, |(_, saved)| *saved);
-            let motor = Motor::new(config.motor, config.initial_speed_rad_s, config.dt_s);
+            let motor = Motor::with_response(
+                config.motor,
+                config.response,
+                config.initial_speed_rad_s,
+                config.dt_s,
+            );
             escs.push(EmulatedEsc {
                 node: EmulatedNode::new(unique_id, params, defaults),
                 mean_speed_rad_s: config.initial_speed_rad_s,

@@ -13,7 +13,9 @@ use crate::command::can_load::CanLoadArgs;
 use crate::command::can_param::CanParamArgs;
 use crate::command::can_scan::CanScanArgs;
 use crate::command::compare::CompareArgs;
+use crate::command::esc_calibrate::EscCalibrateArgs;
 use crate::command::esc_sim::EscSimArgs;
+use crate::command::esc_test::EscTestArgs;
 use crate::command::report::ReportArgs;
 use crate::command::run::RunCommandArgs;
 use crate::command::sim::SimArgs;
@@ -63,6 +65,14 @@ pub enum Command {
     /// Emulated DroneCAN ESCs on a CAN interface, on their own (what
     /// `rig run --can` starts beside the rig): becomes `esc-sim`.
     EscSim(EscSimArgs),
+    /// Spin one ESC at a low throttle for a few seconds (motor order and
+    /// direction): which node answered, the speed it reached; stops with
+    /// zeros, then disarm.
+    EscTest(EscTestArgs),
+    /// Step the ESCs through throttle levels and fit each one's throttle →
+    /// speed curve; writes the calibration file `rig run --esc-calibration`
+    /// takes.
+    EscCalibrate(EscCalibrateArgs),
     /// Compare on every scenario of a folder and regenerate the README's results section.
     Report(ReportArgs),
 }

@@ -9,6 +9,7 @@ use std::path::PathBuf;
 
 use anyhow::Context as _;
 use esc_bridge::setup::emulator_defaults as defaults;
+use esc_bridge::sim::MotorResponse;
 use rig::resolve::ModeArg;
 use rig_ipc::handover;
 
@@ -57,6 +58,16 @@ pub struct EscSimArgs {
     /// AP_Periph's ESC_CMD_TIMO default is 200).
     #[arg(long, default_value_t = defaults::COMMAND_TIMEOUT_MS, value_parser = clap::value_parser!(u64).range(1..=60_000))]
     command_timeout_ms: u64,
+    /// What a RawCommand means to the emulated ESCs: `speed`, a speed
+    /// set-point linear up to the scenario's top speed (the simulated
+    /// bank's model), or `throttle`, open-loop throttle through a
+    /// nonlinear curve (`--thrust-expo`), as real ESCs.
+    #[arg(long, value_enum, default_value = "speed")]
+    motor: MotorArg,
+    /// With `--motor throttle`: the thrust curve's expo e, 0..=1; full
+    /// speed · √((1 − e)·t + e·t²) at throttle t.
+    #[arg(long, default_value_t = defaults::THRUST_EXPO, requires = "motor")]
+    thrust_expo: f64,
     /// Supply voltage reported in esc.Status, V (0..=100).
     #[arg(long, default_value_t = defaults::SUPPLY_VOLTAGE_V)]
     supply_voltage_v: f32,
@@ -72,6 +83,13 @@ pub struct EscSimArgs {
     /// Folder for the resolved description `esc-sim.run.toml`.
     #[arg(long, default_value = "out/esc-sim")]
     out: PathBuf,
+}
+
+/// `--motor`.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum)]
+enum MotorArg {
+    Speed,
+    Throttle,
 }
 
 /// `--node-id`: a static first node ID, or dynamic allocation.
@@ -115,6 +133,12 @@ pub fn execute(args: EscSimArgs) -> Result<(), Failure> {
     setup.state_file = args.state;
     setup.status_rate_hz = args.status_rate_hz;
     setup.command_timeout_ms = args.command_timeout_ms;
+    setup.motor_response = match args.motor {
+        MotorArg::Speed => MotorResponse::Speed,
+        MotorArg::Throttle => MotorResponse::Throttle {
+            thrust_expo: args.thrust_expo,
+        },
+    };
     setup.supply_voltage_v = args.supply_voltage_v;
     setup.require_arming = !args.no_arming;
     setup.duration_s = args.duration_s;

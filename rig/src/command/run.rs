@@ -23,9 +23,15 @@ pub struct RunCommandArgs {
     /// With --can: real ESCs are on the bus; do not start the emulator.
     #[arg(long, requires = "can")]
     no_esc_sim: bool,
+    /// With --no-esc-sim: the ESCs on the bus are emulators (`rig esc-sim
+    /// --mode realtime --period-us N`) started outside the launcher, which
+    /// may then run on the same slowed clock (`--period-us` above 1000).
+    /// Real ESCs run in real time only.
+    #[arg(long, requires = "no_esc_sim")]
+    emulated_escs: bool,
     /// With --can and the emulator: esc.Status rate per ESC in realtime,
     /// Hz (a divisor of 1000; lockstep answers every command).
-    #[arg(long, default_value_t = 100, requires = "can")]
+    #[arg(long, default_value_t = esc_bridge::setup::emulator_defaults::STATUS_RATE_HZ, requires = "can")]
     esc_status_rate_hz: u32,
     /// How long the processes get to start and report ready, s (1..=25;
     /// raise it on slow machines, e.g. an emulated VM).
@@ -47,6 +53,7 @@ pub fn execute(args: RunCommandArgs) -> Result<(), Failure> {
         run,
         can,
         no_esc_sim,
+        emulated_escs,
         esc_status_rate_hz,
         ready_timeout_s,
         out,
@@ -57,6 +64,7 @@ pub fn execute(args: RunCommandArgs) -> Result<(), Failure> {
         can,
         emulator: !no_esc_sim,
         status_rate_hz: esc_status_rate_hz,
+        emulated_escs,
     });
     run_rig(
         &run,

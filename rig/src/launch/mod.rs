@@ -115,6 +115,10 @@ pub enum LaunchError {
         /// The lock file ([`rig_lock_path`]).
         path: PathBuf,
     },
+    /// The ESC calibration file is unreadable, malformed or does not cover
+    /// every motor.
+    #[error(transparent)]
+    Calibration(#[from] esc_bridge::calibration::CalibrationError),
     /// Real ESCs (`--no-esc-sim`) with a mode or period they cannot run in;
     /// the text says what is needed.
     #[error("--no-esc-sim (real ESCs) {0}")]
@@ -330,7 +334,11 @@ impl LaunchError {
     /// Exit code of `rig run`: 2 bad input, 3 output, 4 run failure, 130 Ctrl-C.
     pub fn exit_code(&self) -> u8 {
         match self {
-            Self::Resolve(_) | Self::Build(_) | Self::EmulatorSetup(_) | Self::RealEscs(_) => 2,
+            Self::Resolve(_)
+            | Self::Build(_)
+            | Self::EmulatorSetup(_)
+            | Self::RealEscs(_)
+            | Self::Calibration(_) => 2,
             Self::Output { .. } | Self::Handover { .. } => 3,
             Self::Interrupted { .. } => 130,
             _ => 4,
@@ -386,12 +394,16 @@ pub struct CanLaunch {
     pub emulator: bool,
     /// `esc-sim --status-rate-hz` (realtime telemetry rate per ESC).
     pub status_rate_hz: u32,
+    /// Without the emulator: the ESCs on the bus are emulators started
+    /// outside the launcher, so a slowed clock (`--period-us` above 1000)
+    /// is allowed; real ESCs refuse it.
+    pub emulated_escs: bool,
 }
 
 /// Launches, runs and reaps the four processes.
 pub fn launch(options: LaunchOptions<'_>) -> Result<RunOutcome, LaunchError> {
     let run = options.args.resolve()?;
-    if options.can.is_some_and(|can| !can.emulator) {
+    if let Some(can) = options.can.filter(|can| !can.emulator) {
         // Real motors keep their own clock: lockstep would wait every tick
         // for telemetry of motors that never waited for the simulation, and
         // a slowed run would stretch the bridge's NodeStatus (1 s) and
@@ -402,14 +414,22 @@ pub fn launch(options: LaunchOptions<'_>) -> Result<RunOutcome, LaunchError> {
                     "needs --mode realtime: real motors run on their own clock, not in lockstep with the simulation",
                 ));
             }
-            RunMode::Realtime if run.plan.period_ns != rig_msgs::TICK_PERIOD_NS => {
+            RunMode::Realtime
+                if run.plan.period_ns != rig_msgs::TICK_PERIOD_NS && !can.emulated_escs =>
+            {
                 return Err(LaunchError::RealEscs(
-                    "needs --period-us 1000: real ESCs run in real time, and expect NodeStatus every second and arming every 0.1 s",
+                    "needs --period-us 1000: real ESCs run in real time, and expect NodeStatus every second and arming every 0.1 s (emulated ESCs started on the same slowed clock: --emulated-escs)",
                 ));
             }
             RunMode::Realtime => {}
         }
     }
+    // Read once (the calibration file among it), handed to the bridge whole.
+    let can_setup = options
+        .can
+        .map(|can| can.can.to_setup())
+        .transpose()?
+        .flatten();
     let config = ipc::rig_config(&run.plan.rig_id)?;
     // Held until this function returns, after every child is reaped.
     let _rig_lock = lock_rig(&run.plan.rig_id)?;
@@ -466,8 +486,7 @@ pub fn launch(options: LaunchOptions<'_>) -> Result<RunOutcome, LaunchError> {
     };
     let mut processes = Vec::with_capacity(4);
     for role in ProcessRole::PROCESSES {
-        let can_setup = can.as_ref().and_then(|can| can.can.to_setup());
-        match spawn(role, &run, can_setup, &logs_dir) {
+        match spawn(role, &run, can_setup.clone(), &logs_dir) {
             Ok(process) => processes.push(process),
             Err(error) => {
                 stop_and_reap(&control, &wakers, &mut processes, 0);

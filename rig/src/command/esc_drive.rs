@@ -1,0 +1,338 @@
+//! What `rig esc-test` and `rig esc-calibrate` share: our node on the bus
+//! (with the allocation server, so ESCs out of the box get their IDs), a
+//! census to find the ESCs and refuse a bus that is not safe to drive, and
+//! the loop that runs a [`MotorDrive`] on the socket, catching Ctrl-C and
+//! SIGTERM so that every way out ends in zeros, then disarm.
+
+use std::path::PathBuf;
+
+use anyhow::{Context as _, anyhow};
+use esc_bridge::bridge::{ARMING_PRIORITY, COMMAND_PRIORITY};
+use esc_bridge::bus_node::{
+    AllocatorSetup, BusEvent, BusNode, default_allocation_table, load_table,
+};
+use esc_bridge::dronecan::node::{
+    AllocatorEvent, Census, CensusReport, DEFAULT_DISCOVERY_US, HexId,
+};
+use esc_bridge::dronecan::{
+    ArmingStatus, EscStatus, GetNodeInfoRequest, Message as _, NodeId, Port, Priority, SafetyState,
+};
+use esc_bridge::motor_drive::{DriveStep, MotorDrive};
+use esc_bridge::socketcan_bus::SocketCanBus;
+use rig_ipc::signals;
+
+use crate::cli::Failure;
+use crate::cli::exit_code::{INTERRUPTED, RUN_FAILED};
+
+/// Highest throttle without a confirmation, fraction of full scale.
+pub const UNCONFIRMED_THROTTLE: f64 = 0.15;
+
+/// The bus side of a bench verb that drives ESCs.
+#[derive(clap::Args)]
+pub struct BusArgs {
+    /// CAN interface (can0 on the bench, vcan0 in tests).
+    pub interface: String,
+    /// Our node ID (1..=127; 126 and 127 are kept for tools like this one).
+    #[arg(long, default_value_t = 127, value_parser = clap::value_parser!(u8).range(1..=127))]
+    pub node_id: u8,
+    /// Listen this long before driving anything, s (1..=30): every node
+    /// sends NodeStatus at least once a second.
+    #[arg(long, default_value_t = 2, value_parser = clap::value_parser!(u64).range(1..=30))]
+    pub listen_s: u64,
+    /// Do not answer allocation requests.
+    #[arg(long)]
+    pub no_allocator: bool,
+    /// The allocation table (default: ~/.local/state/quadrig/allocation-IFACE.txt).
+    #[arg(long, value_name = "FILE", conflicts_with = "no_allocator")]
+    pub allocation_table: Option<PathBuf>,
+}
+
+/// A failed run of the tool ([`RUN_FAILED`]).
+pub fn failed(error: anyhow::Error) -> Failure {
+    Failure {
+        code: RUN_FAILED,
+        error,
+    }
+}
+
+/// Our node on the bus.
+pub type Node = BusNode<SocketCanBus, Box<dyn FnMut() -> u64>>;
+
+/// Opens the bus as node `tool`, the allocator on unless told otherwise.
+pub fn open(args: &BusArgs, tool: &str) -> Result<Node, Failure> {
+    let node_id = NodeId::new(args.node_id).map_err(Failure::input)?;
+    let allocator = if args.no_allocator {
+        None
+    } else {
+        let path = args
+            .allocation_table
+            .clone()
+            .unwrap_or_else(|| default_allocation_table(&args.interface));
+        let table = load_table(&path).map_err(Failure::input)?;
+        Some(AllocatorSetup {
+            table,
+            path,
+            discovery_us: DEFAULT_DISCOVERY_US,
+        })
+    };
+    let bus = SocketCanBus::open(&args.interface).map_err(|e| failed(e.into()))?;
+    let own = super::own_node(node_id, tool)?;
+    let clock: Box<dyn FnMut() -> u64> = Box::new(super::monotonic_clock());
+    Ok(BusNode::new(bus, clock, own, allocator))
+}
+
+/// Listens `listen_us`, asking every node for GetNodeInfo, and returns the
+/// census; the allocator's news goes to stderr.
+pub fn listen(node: &mut Node, listen_us: u64, tool: &str) -> Result<CensusReport, Failure> {
+    let mut census = Census::new();
+    let until_us = node.now_us() + listen_us;
+    loop {
+        let now_us = node.now_us();
+        if now_us >= until_us {
+            return Ok(census.report());
+        }
+        if signals::received().is_some() {
+            return Err(Failure {
+                code: INTERRUPTED,
+                error: anyhow!("interrupted while listening; nothing was armed"),
+            });
+        }
+        let received = node
+            .next_transfer(until_us.min(now_us + 50_000))
+            .context("listening failed")
+            .map_err(failed)?;
+        if let Some((transfer, at_us)) = received {
+            census.accept(&transfer, at_us);
+        }
+        for event in node.take_events() {
+            let BusEvent::Allocator(event) = event;
+            match event {
+                AllocatorEvent::Granted {
+                    unique_id, node_id, ..
+                } => {
+                    census.allocated(&unique_id);
+                    eprintln!(
+                        "{tool}: allocator: node {} gets node ID {node_id}",
+                        HexId(unique_id)
+                    );
+                }
+                AllocatorEvent::StoodDown { other } => eprintln!(
+                    "{tool}: allocator: node {other} answers allocation requests; ours stands down"
+                ),
+                AllocatorEvent::NoFreeId { unique_id } => eprintln!(
+                    "{tool}: allocator: node {} asks for a node ID but every ID up to 125 is taken",
+                    HexId(unique_id)
+                ),
+            }
+        }
+        let now_us = node.now_us();
+        for destination in census.due_requests(now_us) {
+            let transfer_id = node
+                .request(destination, &GetNodeInfoRequest)
+                .context("cannot ask GetNodeInfo")
+                .map_err(failed)?;
+            census.sent(destination, transfer_id, now_us);
+        }
+    }
+}
+
+/// The node that reports an ESC index.
+#[derive(Clone, Debug)]
+pub struct FoundEsc {
+    /// The ESC index.
+    pub esc_index: u8,
+    /// Its node.
+    pub node_id: u8,
+    /// Its name (GetNodeInfo).
+    pub name: Option<String>,
+    /// Its unique ID, hex.
+    pub unique_id: Option<String>,
+}
+
+/// Finds the node of each of `indices` in the census and checks the bus is
+/// safe to drive: each index reported by exactly one OPERATIONAL node not in
+/// error, and no other node sending RawCommand. Refuses with every problem.
+pub fn find(report: &CensusReport, indices: &[u8]) -> Result<Vec<FoundEsc>, Failure> {
+    let mut problems = Vec::new();
+    let mut found = Vec::new();
+    for &esc_index in indices {
+        let nodes: Vec<_> = report
+            .nodes
+            .iter()
+            .filter(|node| node.escs.iter().any(|esc| esc.esc_index == esc_index))
+            .collect();
+        match nodes.as_slice() {
+            [] => problems.push(format!(
+                "no node reports ESC index {esc_index} (see `rig can-scan`; give an ESC that index with `rig can-param IFACE NODE ESC_NUMBER {esc_index}` on AP_Periph)"
+            )),
+            [node] if node.mode != "operational" || matches!(node.health, "error" | "critical") => {
+                problems.push(format!(
+                    "node {} (ESC index {esc_index}) is {}, health {}: it must be operational and without error",
+                    node.node_id, node.mode, node.health
+                ));
+            }
+            [node] => found.push(FoundEsc {
+                esc_index,
+                node_id: node.node_id,
+                name: node.name.clone(),
+                unique_id: node.unique_id.clone(),
+            }),
+            several => problems.push(format!(
+                "ESC index {esc_index} is reported by nodes {:?}: give each ESC its own index (`rig can-param`)",
+                several.iter().map(|node| node.node_id).collect::<Vec<_>>()
+            )),
+        }
+    }
+    for node in &report.raw_command_senders {
+        problems.push(format!(
+            "node {node} sends RawCommand: its commands would fight ours; disconnect it (a flight controller left on the bus?)"
+        ));
+    }
+    if problems.is_empty() {
+        Ok(found)
+    } else {
+        Err(failed(anyhow!(
+            "refusing to drive the ESCs: {}",
+            problems.join("; ")
+        )))
+    }
+}
+
+/// One slot past the highest ESC index the census heard (and the driven
+/// ones): every ESC on the bus hears an explicit zero.
+pub fn command_len(report: &CensusReport, driven: &[u8]) -> usize {
+    report
+        .nodes
+        .iter()
+        .flat_map(|node| node.escs.iter().map(|esc| esc.esc_index))
+        .chain(driven.iter().copied())
+        .max()
+        .map_or(1, |index| usize::from(index) + 1)
+}
+
+/// How a drive ended.
+pub enum Ended {
+    /// The plan ran to its end.
+    Completed,
+    /// A stop signal cut it short (the stop sequence still ran).
+    Interrupted(i32),
+}
+
+/// Runs `drive` on the bus to its end: each step sent when due, each
+/// esc.Status passed in. A stop signal or a failed send starts the stop
+/// sequence; sends during it that fail are counted and it goes on.
+pub fn run(node: &mut Node, drive: &mut MotorDrive) -> Result<Ended, Failure> {
+    let command_priority = Priority::new(COMMAND_PRIORITY).map_err(Failure::input)?;
+    let arming_priority = Priority::new(ARMING_PRIORITY).map_err(Failure::input)?;
+    let mut first_error: Option<anyhow::Error> = None;
+    let mut failed_sends = 0u64;
+    let mut next_us = node.now_us();
+    loop {
+        let now_us = node.now_us();
+        if now_us >= next_us {
+            let stop = signals::received().is_some() || first_error.is_some();
+            let sent = match drive.poll(now_us, stop) {
+                DriveStep::Command {
+                    command,
+                    arm,
+                    next_us: next,
+                } => {
+                    next_us = next;
+                    let arming = if arm {
+                        node.broadcast(
+                            &SafetyState {
+                                status: SafetyState::SAFETY_OFF,
+                            },
+                            arming_priority,
+                        )
+                        .and_then(|()| {
+                            node.broadcast(
+                                &ArmingStatus {
+                                    status: ArmingStatus::FULLY_ARMED,
+                                },
+                                arming_priority,
+                            )
+                        })
+                    } else {
+                        Ok(())
+                    };
+                    arming.and_then(|()| node.broadcast(&command, command_priority))
+                }
+                DriveStep::Disarm { next_us: next } => {
+                    next_us = next;
+                    node.broadcast(
+                        &ArmingStatus {
+                            status: ArmingStatus::DISARMED,
+                        },
+                        arming_priority,
+                    )
+                    .and_then(|()| {
+                        node.broadcast(
+                            &SafetyState {
+                                status: SafetyState::SAFETY_ON,
+                            },
+                            arming_priority,
+                        )
+                    })
+                }
+                DriveStep::Done => break,
+            };
+            if let Err(error) = sent {
+                failed_sends += 1;
+                first_error
+                    .get_or_insert_with(|| anyhow::Error::new(error).context("sending failed"));
+            }
+            continue;
+        }
+        match node.next_transfer(next_us) {
+            Ok(Some((transfer, at_us))) => {
+                if transfer.port() == Port::Message(EscStatus::DATA_TYPE_ID)
+                    && let (Ok(status), Some(source)) =
+                        (transfer.decode::<EscStatus>(), transfer.source())
+                {
+                    drive.on_status(&status, source, at_us);
+                }
+            }
+            Ok(None) => {}
+            Err(error) => {
+                first_error
+                    .get_or_insert_with(|| anyhow::Error::new(error).context("the bus failed"));
+                // Keep to the command period while the bus is failing.
+                std::thread::sleep(std::time::Duration::from_millis(1));
+            }
+        }
+    }
+    if let Some(error) = first_error {
+        return Err(failed(error.context(format!(
+            "stopped: zeros and disarm were sent after it ({failed_sends} send(s) refused)"
+        ))));
+    }
+    Ok(match signals::received() {
+        Some(signal) => Ended::Interrupted(signal),
+        None => Ended::Completed,
+    })
+}
+
+/// The refusal of a throttle above [`UNCONFIRMED_THROTTLE`] without the
+/// confirmation flag.
+pub fn check_throttle(
+    throttle: f64,
+    confirmed: bool,
+    flag: &str,
+    what: &str,
+) -> Result<(), Failure> {
+    if !(throttle > 0.0 && throttle <= 1.0) {
+        return Err(Failure::input(anyhow!(
+            "a throttle of {:.1} % is outside (0, 100] %",
+            throttle * 100.0
+        )));
+    }
+    if throttle > UNCONFIRMED_THROTTLE && !confirmed {
+        return Err(Failure::input(anyhow!(
+            "a throttle of {:.1} % is above {:.0} %: confirm {what} with {flag}",
+            throttle * 100.0,
+            UNCONFIRMED_THROTTLE * 100.0
+        )));
+    }
+    Ok(())
+}
