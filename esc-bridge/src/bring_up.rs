@@ -39,13 +39,30 @@ pub enum BringUpError {
     #[error(transparent)]
     Node(#[from] BusNodeError),
     /// The pre-arm checks still failed at the end of the listening.
-    #[error("{refusal} (after listening {listened_ms} ms)")]
+    #[error(
+        "{refusal} (after listening {listened_ms} ms){}",
+        controller_errors(.bus_errors)
+    )]
     Refused {
         /// Every problem.
         refusal: PreArmRefusal,
         /// Wall time listened, ms.
         listened_ms: u64,
+        /// The controller's error conditions meanwhile, and their counts
+        /// (a bus nobody acknowledges explains missing ESCs).
+        bus_errors: Vec<(String, u64)>,
     },
+}
+
+fn controller_errors(errors: &[(String, u64)]) -> String {
+    if errors.is_empty() {
+        return String::new();
+    }
+    let list: Vec<String> = errors
+        .iter()
+        .map(|(text, count)| format!("{text} ({count} error frames)"))
+        .collect();
+    format!("; the CAN controller reported: {}", list.join("; "))
 }
 
 /// What the bring-up found.
@@ -116,6 +133,7 @@ pub fn bring_up<B: CanBus, C: FnMut() -> u64>(
                     return Err(BringUpError::Refused {
                         refusal,
                         listened_ms: (now_us - started_us) / 1000,
+                        bus_errors: node.bus_errors().to_vec(),
                     });
                 }
                 Err(_) => next_check_us = now_us + CHECK_PERIOD_US,
@@ -136,4 +154,80 @@ pub fn bring_up<B: CanBus, C: FnMut() -> u64>(
             census.sent(destination, transfer_id, now_us);
         }
     }
+}
+
+/// Why the spool-up did not end with the motors at the initial speed.
+#[derive(Debug, thiserror::Error)]
+pub enum SpoolUpFailed {
+    /// A frame could not be sent or received.
+    #[error(transparent)]
+    Link(#[from] crate::link::LinkError),
+    /// A command could not be encoded, or the bus showed a problem (a node
+    /// on our ID, a node waiting for one).
+    #[error(transparent)]
+    Bridge(#[from] crate::bridge::BridgeError),
+    /// A motor is not at the initial speed at the end.
+    #[error(transparent)]
+    Short(#[from] crate::bridge::SpoolUpError),
+}
+
+/// How often the spool-up sends, µs on the shell's clock.
+#[derive(Clone, Copy, Debug)]
+pub struct SpoolUpPeriods {
+    /// RawCommand (one per tick of the run).
+    pub command_us: u64,
+    /// SafetyState and ArmingStatus (as in the run, 10 Hz of simulated time).
+    pub arming_us: u64,
+}
+
+/// Runs the spool-up of `plan` on `bus`: RawCommand every
+/// `periods.command_us` on the ramp, the arming messages every
+/// `periods.arming_us`, every frame received passed to the bridge; then
+/// the check. `stop` is looked at before each send (a caught signal ends it
+/// with `Ok(None)`; the caller runs the stop sequence).
+pub fn spool_up<B: CanBus + ?Sized>(
+    bus: &mut B,
+    bridge: &mut crate::bridge::CanEscBridge,
+    mut now_us: impl FnMut() -> u64,
+    plan: crate::bridge::SpoolUpPlan,
+    periods: SpoolUpPeriods,
+    mut stop: impl FnMut() -> bool,
+) -> Result<Option<[f64; MOTOR_COUNT]>, SpoolUpFailed> {
+    let mut next_send_us = now_us();
+    let mut next_arming_us = next_send_us;
+    loop {
+        let now = now_us();
+        if now >= plan.end_us {
+            break;
+        }
+        if now >= next_send_us {
+            if stop() {
+                return Ok(None);
+            }
+            let arm = now >= next_arming_us;
+            if arm {
+                next_arming_us = now + periods.arming_us;
+            }
+            let frames = bridge.spool_up_frames(plan.fraction(now), arm)?;
+            for frame in frames.iter() {
+                if let Err(error) = bus.send(frame) {
+                    bridge.send_failed();
+                    return Err(error.into());
+                }
+                bridge.sent(1);
+            }
+            next_send_us = now + periods.command_us;
+        }
+        let wait_us = next_send_us.min(plan.end_us).saturating_sub(now_us());
+        if let Some(received) =
+            bus.receive(std::time::Duration::from_micros(wait_us.min(20_000)))?
+        {
+            bridge.accept(&received, 0, now_us());
+        }
+    }
+    // What makes an ESC miss its speed is the better message: a node on
+    // our ID, or one waiting for an ID.
+    bridge.bus_problem()?;
+    let spool_ms = plan.end_us.saturating_sub(plan.start_us) / 1000;
+    Ok(Some(bridge.check_spooled_up(spool_ms)?))
 }

@@ -11,6 +11,7 @@
 use std::path::{Path, PathBuf};
 use std::time::Duration;
 
+use crate::can_error::{ErrorFrame, ErrorReport};
 use crate::dronecan::node::{
     AllocationTable, Allocator, AllocatorConfig, AllocatorEvent, NodeIdConflict, OwnNode,
     TableError,
@@ -21,7 +22,7 @@ use crate::dronecan::{
     Priority, RawCommand, ReceivedTransfer, Receiver, SafetyState, ServicePayload, SoftwareVersion,
     TransferId, Transmitter, UniqueId,
 };
-use crate::link::{CanBus, LinkError, Received};
+use crate::link::{CanBus, ForeignFrame, LinkError, Received};
 use crate::state_file::{read_if_present, write_whole};
 
 /// Priority of our NodeStatus (libcanard's lowest-but-one, as AP_Periph).
@@ -208,6 +209,7 @@ pub struct BusNode<B: CanBus, C: FnMut() -> u64> {
     transmitter: Transmitter,
     allocator: Option<(Allocator, PathBuf)>,
     events: Vec<BusEvent>,
+    bus_errors: Vec<(String, u64)>,
 }
 
 /// The ports every bench tool listens to.
@@ -276,6 +278,7 @@ impl<B: CanBus, C: FnMut() -> u64> BusNode<B, C> {
             receiver,
             allocator,
             events: Vec::new(),
+            bus_errors: Vec::new(),
         }
     }
 
@@ -299,6 +302,26 @@ impl<B: CanBus, C: FnMut() -> u64> BusNode<B, C> {
         self.allocator
             .as_ref()
             .map(|(allocator, _)| allocator.table())
+    }
+
+    /// Each controller error condition the bus reported (error frames,
+    /// decoded), with how many frames reported it.
+    pub fn bus_errors(&self) -> &[(String, u64)] {
+        &self.bus_errors
+    }
+
+    fn note_bus_error(&mut self, error: &ErrorFrame) {
+        // The counters change with every frame: group without them.
+        let report = ErrorReport {
+            counters: None,
+            ..error.decode()
+        }
+        .to_string();
+        if let Some((_, count)) = self.bus_errors.iter_mut().find(|(text, _)| *text == report) {
+            *count += 1;
+        } else if self.bus_errors.len() < 32 {
+            self.bus_errors.push((report, 1));
+        }
     }
 
     /// What happened since the last call.
@@ -433,11 +456,16 @@ impl<B: CanBus, C: FnMut() -> u64> BusNode<B, C> {
                 return Ok(None);
             }
             let wait_us = until_us.min(self.next_status_us).saturating_sub(now_us);
-            let Some(Received::Frame(frame)) = self
+            let frame = match self
                 .bus
                 .receive(Duration::from_micros(wait_us.min(20_000)))?
-            else {
-                continue;
+            {
+                Some(Received::Frame(frame)) => frame,
+                Some(Received::Foreign(ForeignFrame::Error(error))) => {
+                    self.note_bus_error(&error);
+                    continue;
+                }
+                _ => continue,
             };
             let now_us = self.now_us();
             if let Ok(can_id) = CanId::from_raw(frame.id()) {

@@ -14,6 +14,7 @@
 //!   GetNodeInfo, the allocation server) around the node services.
 //! - [`bring_up`]: the bridge's listening before a realtime run on CAN
 //!   ESCs: census, allocation, pre-arm checks.
+//! - [`can_error`]: SocketCAN's controller error frames, decoded.
 //! - [`calibration`]: ESCs' fitted throttle → speed curves, and their file.
 //! - [`busload`]: bit times per frame and bus load of a frame log.
 //! - [`motor_drive`]: the bench tools' throttle plans (motor test,
@@ -28,6 +29,7 @@ pub mod bring_up;
 pub mod bus_node;
 pub mod busload;
 pub mod calibration;
+pub mod can_error;
 pub mod dronecan;
 pub mod emulator;
 pub mod link;

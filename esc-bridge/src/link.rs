@@ -65,8 +65,8 @@ pub enum ForeignFrame {
     StandardId(u16),
     /// A remote-transmission request.
     Remote(u32),
-    /// A controller error frame (`CAN_ERR_FLAG`), with its error class bits.
-    Error(u32),
+    /// A controller error frame (`CAN_ERR_FLAG`): its classes and details.
+    Error(crate::can_error::ErrorFrame),
     /// A frame the backend could not represent (id or length out of range).
     Invalid(u32),
 }

@@ -12,7 +12,9 @@
 //!   `--esc-offline-ms` stops the run. Before it reports ready it listens
 //!   to the bus, runs the allocation server and the pre-arm checks
 //!   ([`esc_bridge::bring_up`]); a bus that fails them is refused before
-//!   anything is armed.
+//!   anything is armed. Between the start and tick 0 it spools the motors
+//!   up from rest to the initial rotor speed and checks they got there
+//!   ([`esc_bridge::bridge::SpoolUpPlan`]).
 //!
 //! Every way out — done, stopped by the launcher, any failure, SIGTERM or
 //! SIGINT, the launcher's death (the kernel sends SIGTERM) — ends in the
@@ -25,8 +27,10 @@ use std::time::{Duration, SystemTime, UNIX_EPOCH};
 
 use esc_bridge::SimEscBank;
 use esc_bridge::bridge::prearm::PreArmConfig;
-use esc_bridge::bridge::{BridgeConfig, CanEscBridge, CommandScaling};
-use esc_bridge::bring_up::bring_up;
+use esc_bridge::bridge::{
+    BridgeConfig, CanEscBridge, CommandScaling, SPOOL_UP_RAMP_US, SpoolUpPlan,
+};
+use esc_bridge::bring_up::{SpoolUpPeriods, bring_up};
 use esc_bridge::bus_node::{AllocatorSetup, BusNode, load_table, quadrig_node};
 use esc_bridge::dronecan::NodeId;
 use esc_bridge::dronecan::node::DEFAULT_DISCOVERY_US;
@@ -129,6 +133,8 @@ enum CanSideError {
     #[error(transparent)]
     BringUp(#[from] esc_bridge::bring_up::BringUpError),
     #[error(transparent)]
+    SpoolUp(#[from] esc_bridge::bring_up::SpoolUpFailed),
+    #[error(transparent)]
     Table(#[from] esc_bridge::bus_node::LoadTableError),
     #[error("cannot name the bridge's node: {0}")]
     OwnNode(#[source] esc_bridge::dronecan::EncodeError),
@@ -182,11 +188,24 @@ fn bridge_config(setup: &EscSetup, can: &CanSetup) -> Result<BridgeConfig, Proce
                 max_speed_rad_s: setup.motor.max_speed_rad_s,
             },
         },
+        restart_hint: restart_hint(&can.interface),
         initial_speed_rad_s: setup.initial_speed_rad_s,
         stale_after_ticks: ticks(can.esc_stale_ms),
         offline_after_ticks: ticks(can.esc_offline_ms),
         limits: can.throttle,
     })
+}
+
+/// What a bus-off's error adds, from the interface's settings: with
+/// `restart-ms` 0 a bus-off interface stays off. Nothing for a virtual
+/// interface, or one whose state cannot be read.
+fn restart_hint(interface: &str) -> Option<String> {
+    match esc_bridge::socketcan_bus::interface_state(interface) {
+        Ok(state) if state.restart_ms == Some(0) => Some(format!(
+            "; bus-off recovery is off (restart-ms 0): {interface} stays off until `sudo ip link set {interface} type can restart-ms 100`"
+        )),
+        _ => None,
+    }
 }
 
 /// The bridge's CAN socket, with every frame logged when `--can-log` asks.
@@ -376,15 +395,17 @@ fn tick_loop(
                         bus,
                         bridge,
                     ),
-                    RunMode::Realtime => can_ticks(
-                        shell,
-                        run,
-                        start,
-                        &Realtime::new(run, start),
-                        ports,
-                        bus,
-                        bridge,
-                    ),
+                    RunMode::Realtime => spool(shell, bus, bridge, run, start).and_then(|()| {
+                        can_ticks(
+                            shell,
+                            run,
+                            start,
+                            &Realtime::new(run, start),
+                            ports,
+                            bus,
+                            bridge,
+                        )
+                    }),
                 })
             }));
             stop_sequence(bus, bridge);
@@ -410,6 +431,54 @@ fn tick_loop(
             outcome
         }
     }
+}
+
+/// Realtime: from rest to the scenario's initial rotor speed between the
+/// start message and tick 0's release ([`esc_bridge::bridge::SPOOL_UP_US`]
+/// later, as the launcher set it), checked one period before it.
+fn spool(
+    shell: &Shell,
+    bus: &mut dyn CanBus,
+    bridge: &mut CanEscBridge,
+    run: &RunPlan,
+    start: &RunControl,
+) -> Result<(), ProcessError> {
+    let wall_per_sim = run.period_ns as f64 / TICK_PERIOD_NS as f64;
+    let scale = |sim_us: u64| (sim_us as f64 * wall_per_sim) as u64;
+    let plan = SpoolUpPlan {
+        start_us: monotonic_us(),
+        ramp_us: scale(SPOOL_UP_RAMP_US),
+        end_us: (start.start_monotonic_ns.saturating_sub(run.period_ns)) / 1000,
+    };
+    let periods = SpoolUpPeriods {
+        command_us: run.period_ns / 1000,
+        arming_us: scale(100_000),
+    };
+    eprintln!(
+        "esc-bridge: spooling up to {:.1} rad/s over {} ms before tick 0",
+        bridge.config().initial_speed_rad_s,
+        plan.ramp_us / 1000
+    );
+    // The launcher's Stop as well as a signal: a bridge that ignored it
+    // would be killed after its grace, mid-spool-up.
+    let mut stopped = None;
+    let stop = || match shell.check_stop() {
+        Ok(()) => false,
+        Err(error) => {
+            stopped = Some(error);
+            true
+        }
+    };
+    let speeds = esc_bridge::bring_up::spool_up(bus, bridge, monotonic_us, plan, periods, stop)
+        .map_err(|e| esc_link(0)(e.into()))?;
+    let Some(speeds) = speeds else {
+        return Err(stopped.unwrap_or(ProcessError::Stopped));
+    };
+    eprintln!(
+        "esc-bridge: spooled up: motors at {:.1}, {:.1}, {:.1}, {:.1} rad/s",
+        speeds[0], speeds[1], speeds[2], speeds[3]
+    );
+    Ok(())
 }
 
 /// The bridge's ticks through CAN on `pacing`.
@@ -488,6 +557,9 @@ fn answer(
     send_all(bus, bridge, &frames).map_err(link_error(tick))?;
     pacing.collect_telemetry(&mut CanTelemetry { bus, bridge, tick }, timeout)?;
     bridge.rx_overflowed(bus.rx_overflow_frames());
+    for report in bridge.take_bus_news() {
+        eprintln!("esc-bridge: warning: CAN controller at tick {tick}: {report}");
+    }
     bridge.feedback(tick).map_err(bridge_error(tick))
 }
 

@@ -16,6 +16,7 @@ use socketcan::{
     CanFrame as SocketFrame, CanSocket, EmbeddedFrame, ExtendedId, Socket, SocketOptions,
 };
 
+use crate::can_error::ErrorFrame;
 use crate::dronecan::CanFrame;
 use crate::link::{CanBus, ForeignFrame, LinkError, Received};
 
@@ -184,7 +185,10 @@ impl SocketCanBus {
 fn convert(frame: &libc::can_frame) -> Received {
     let id_word = frame.can_id;
     if id_word & libc::CAN_ERR_FLAG != 0 {
-        return Received::Foreign(ForeignFrame::Error(id_word & libc::CAN_ERR_MASK));
+        return Received::Foreign(ForeignFrame::Error(ErrorFrame {
+            classes: id_word & libc::CAN_ERR_MASK,
+            data: frame.data,
+        }));
     }
     let extended = id_word & libc::CAN_EFF_FLAG != 0;
     let id = id_word

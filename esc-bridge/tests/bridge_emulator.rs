@@ -8,6 +8,7 @@ use esc_bridge::bridge::{
     BridgeConfig, BridgeError, CanEscBridge, CommandScaling, EscMap, EscMapError,
     MAX_THROTTLE_SLEW_PER_S, ThrottleLimits, ZERO_HOLD_US,
 };
+use esc_bridge::can_error::ErrorFrame;
 use esc_bridge::dronecan::{
     ArmingStatus, CanFrame, EscStatus, Message, NodeId, NodeStatus, Priority, RawCommand, Receiver,
     SafetyState, Transmitter,
@@ -33,6 +34,7 @@ fn bridge_config(esc_map: EscMap) -> BridgeConfig {
         scaling: CommandScaling::Linear {
             max_speed_rad_s: MOTOR.max_speed_rad_s,
         },
+        restart_hint: None,
         initial_speed_rad_s: HOVER,
         stale_after_ticks: 30,
         offline_after_ticks: 250,
@@ -215,7 +217,11 @@ fn garbage_is_counted_by_kind_and_never_disturbs_the_escs() {
     }
     esc_end.inject_towards_peer(Received::Frame(frames[1]));
     esc_end.inject_towards_peer(Received::Foreign(ForeignFrame::StandardId(0x123)));
-    esc_end.inject_towards_peer(Received::Foreign(ForeignFrame::Error(0x04)));
+    // Error-passive: a degraded bus, counted, the run goes on.
+    esc_end.inject_towards_peer(Received::Foreign(ForeignFrame::Error(ErrorFrame {
+        classes: 0x04,
+        data: [0, 0x20, 0, 0, 0, 0, 0, 0],
+    })));
     let unknown = CanFrame::new(24 << 24 | 20500 << 8 | 99, &[1, 2, 0xC0]).expect("frame");
     esc_end.inject_towards_peer(Received::Frame(unknown));
     esc_end.inject_towards_peer(Received::Frame(
@@ -244,6 +250,45 @@ fn garbage_is_counted_by_kind_and_never_disturbs_the_escs() {
         "std id, error, unknown type, unmapped: {stats:?}"
     );
     assert_eq!(stats.status_received, 0);
+    let news = bridge.take_bus_news();
+    assert_eq!(news.len(), 1);
+    assert!(
+        news[0].to_string().starts_with("error-passive"),
+        "{}",
+        news[0]
+    );
+    assert!(bridge.bus_problem().is_ok());
+}
+
+#[test]
+fn a_bus_off_or_unacknowledged_frames_end_the_run_with_the_cause() {
+    for (classes, cause) in [
+        (0x40, "bus-off: the controller"),
+        (0x20, "no ACK: no other node"),
+    ] {
+        let mut bridge = CanEscBridge::new(BridgeConfig {
+            restart_hint: Some("; bus-off recovery is off".to_string()),
+            ..bridge_config(EscMap::IDENTITY)
+        });
+        for _ in 0..3 {
+            bridge.accept(
+                &Received::Foreign(ForeignFrame::Error(ErrorFrame {
+                    classes,
+                    data: [0; 8],
+                })),
+                5,
+                0,
+            );
+        }
+        let error = bridge.feedback(5).unwrap_err().to_string();
+        assert!(
+            error.starts_with(&format!("CAN controller error: {cause}")),
+            "{error}"
+        );
+        assert!(error.ends_with("; bus-off recovery is off"), "{error}");
+        // Reported once however many frames came.
+        assert_eq!(bridge.take_bus_news().len(), 1);
+    }
 }
 
 #[test]

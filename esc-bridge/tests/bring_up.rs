@@ -1,15 +1,23 @@
-//! The bridge's bring-up (census, allocation, pre-arm checks) against the
+//! The bridge's bring-up (census, allocation, pre-arm checks) and its
+//! spool-up before tick 0 against the
 //! emulated ESCs through the in-process loopback. The emulator runs inside
 //! the node's clock: every reading moves time 100 µs on, hands the
 //! emulator what our node sent and, each millisecond, steps it.
 
-use esc_bridge::bridge::EscMap;
 use esc_bridge::bridge::prearm::{PreArmConfig, PreArmProblem};
-use esc_bridge::bring_up::{BringUpError, LISTEN_MAX_US, LISTEN_MIN_US, bring_up};
+use esc_bridge::bridge::{
+    BridgeConfig, CanEscBridge, CommandScaling, EscMap, SPOOL_UP_RAMP_US, SPOOL_UP_US, SpoolUpPlan,
+    ThrottleLimits,
+};
+use esc_bridge::bring_up::{
+    BringUpError, LISTEN_MAX_US, LISTEN_MIN_US, SpoolUpFailed, SpoolUpPeriods, bring_up, spool_up,
+};
 use esc_bridge::bus_node::{AllocatorSetup, BusNode, BusNodeError};
+use esc_bridge::calibration::ThrottleCurve;
 use esc_bridge::dronecan::node::{AllocationTable, OwnNode};
 use esc_bridge::dronecan::{
-    BoundedBytes, CanFrame, NodeId, Priority, RawCommand, SoftwareVersion, Transmitter,
+    BoundedBytes, CanFrame, Message, NodeId, Priority, RawCommand, Receiver, SoftwareVersion,
+    Transmitter,
 };
 use esc_bridge::emulator::{EmulatorConfig, EscEmulator, SavedParams, emulated_unique_id};
 use esc_bridge::link::{CanBus, LoopbackBus, Received};
@@ -24,7 +32,13 @@ const STEP_US: u64 = 100;
 /// and ESC indices 0, 1, … as `rig can-param` saved them (`indexed`) or
 /// all 0 as out of the box.
 fn emulator(esc_count: usize, first_node_id: u8, dynamic: bool) -> EscEmulator {
-    build_emulator(esc_count, first_node_id, dynamic, false)
+    build_emulator(
+        esc_count,
+        first_node_id,
+        dynamic,
+        false,
+        MotorResponse::Speed,
+    )
 }
 
 fn build_emulator(
@@ -32,6 +46,7 @@ fn build_emulator(
     first_node_id: u8,
     dynamic: bool,
     indexed: bool,
+    response: MotorResponse,
 ) -> EscEmulator {
     let restored = if indexed {
         (0..esc_count as u8)
@@ -55,7 +70,7 @@ fn build_emulator(
             max_speed_rad_s: 1000.0,
             time_constant_s: 0.02,
         },
-        response: MotorResponse::Speed,
+        response,
         initial_speed_rad_s: 0.0,
         dt_s: 0.001,
         command_timeout_ticks: 200,
@@ -186,7 +201,7 @@ fn escs_out_of_the_box_get_ids_from_our_allocator_and_then_pass() {
     let dir = std::env::temp_dir().join(format!("bring-up-{}", std::process::id()));
     std::fs::create_dir_all(&dir).unwrap();
     let found = run(
-        build_emulator(4, 20, true, true),
+        build_emulator(4, 20, true, true, MotorResponse::Speed),
         Others::default(),
         Some(allocator(&dir)),
     )
@@ -221,8 +236,10 @@ fn refused(
         Err(BringUpError::Refused {
             refusal,
             listened_ms,
+            bus_errors,
         }) => {
             assert!(listened_ms * 1000 >= LISTEN_MAX_US, "{listened_ms} ms");
+            assert!(bus_errors.is_empty(), "{bus_errors:?}");
             refusal.problems
         }
         Err(other) => panic!("expected a refusal: {other}"),
@@ -292,4 +309,152 @@ fn a_stop_signal_ends_the_listening() {
         polls > 10
     });
     assert!(matches!(result, Ok(None)));
+}
+
+/// The bridge of a realtime run on these ESCs, hover at 707 rad/s.
+fn spool_bridge(scaling: CommandScaling) -> CanEscBridge {
+    CanEscBridge::new(BridgeConfig {
+        node_id: NodeId::new(OUR_NODE).unwrap(),
+        esc_map: EscMap::IDENTITY,
+        scaling,
+        restart_hint: None,
+        initial_speed_rad_s: 707.1,
+        stale_after_ticks: 30,
+        offline_after_ticks: 250,
+        limits: ThrottleLimits::default(),
+    })
+}
+
+/// The spool-up's result: the speeds reached, or why not.
+type SpoolOutcome = Result<Option<[f64; 4]>, SpoolUpFailed>;
+
+/// Spools `bridge` up on `emulator` (at rest) over the standard plan, at
+/// real time; returns the outcome and every RawCommand sent.
+fn spool(emulator: EscEmulator, bridge: &mut CanEscBridge) -> (SpoolOutcome, Vec<Vec<i16>>) {
+    let (mut ours, theirs) = LoopbackBus::pair();
+    let (tap, mut tapped) = LoopbackBus::pair();
+    let mut clock = bench_clock(emulator, theirs, Others::default());
+    let plan = SpoolUpPlan {
+        start_us: 0,
+        ramp_us: SPOOL_UP_RAMP_US,
+        end_us: SPOOL_UP_US - 1000,
+    };
+    let periods = SpoolUpPeriods {
+        command_us: 1000,
+        arming_us: 100_000,
+    };
+    // Every frame the bridge sends also goes to `tap`, read back below.
+    let mut teed = Tee {
+        bus: &mut ours,
+        tap,
+    };
+    let outcome = spool_up(&mut teed, bridge, &mut clock, plan, periods, || false);
+    let mut receiver = Receiver::new(&[(RawCommand::DATA_TYPE_ID, RawCommand::SIGNATURE)]);
+    let mut commands = Vec::new();
+    while let Ok(Some(Received::Frame(frame))) = tapped.receive(std::time::Duration::ZERO) {
+        if let Ok(Some(transfer)) = receiver.accept(&frame, 0) {
+            commands.push(
+                RawCommand::decode(transfer.payload())
+                    .unwrap()
+                    .commands()
+                    .to_vec(),
+            );
+        }
+    }
+    (outcome, commands)
+}
+
+/// A bus that copies what it sends to a second one.
+struct Tee<'a> {
+    bus: &'a mut LoopbackBus,
+    tap: LoopbackBus,
+}
+
+impl CanBus for Tee<'_> {
+    fn interface(&self) -> &str {
+        self.bus.interface()
+    }
+
+    fn send(&mut self, frame: &CanFrame) -> Result<(), esc_bridge::link::LinkError> {
+        self.tap.send(frame)?;
+        self.bus.send(frame)
+    }
+
+    fn receive(
+        &mut self,
+        timeout: std::time::Duration,
+    ) -> Result<Option<Received>, esc_bridge::link::LinkError> {
+        self.bus.receive(timeout)
+    }
+
+    fn rx_overflow_frames(&self) -> u64 {
+        0
+    }
+}
+
+#[test]
+fn the_spool_up_ramps_from_rest_to_the_initial_speed_before_tick_0() {
+    let mut bridge = spool_bridge(CommandScaling::Linear {
+        max_speed_rad_s: 1000.0,
+    });
+    let (outcome, commands) = spool(emulator(4, 20, false), &mut bridge);
+    let speeds = outcome.unwrap().unwrap();
+    for speed in speeds {
+        // Whole rpm of the emulator's speed-following motor.
+        assert!((speed - 707.1).abs() < 0.2, "{speeds:?}");
+    }
+    // A command every 1 ms or a little more (each reading of the test's
+    // clock moves it 0.1 ms), from zero up to the hover throttle in 0.5 s,
+    // never down, then held.
+    let hover = (707.1f64 / 1000.0 * 8191.0).round() as i16;
+    assert!(
+        (1000..=1500).contains(&commands.len()),
+        "{}",
+        commands.len()
+    );
+    // From rest: the first command is within the ramp's first step.
+    assert!(
+        commands[0].iter().all(|&slot| slot <= hover / 100),
+        "{:?}",
+        commands[0]
+    );
+    for pair in commands.windows(2) {
+        assert!(pair[1][0] >= pair[0][0] && pair[1][0] <= hover, "{pair:?}");
+    }
+    let reached = commands.iter().position(|slots| slots[0] == hover).unwrap();
+    assert!(
+        (400..=505).contains(&reached),
+        "hover throttle at command {reached}"
+    );
+}
+
+#[test]
+fn throttle_escs_without_a_calibration_are_refused_at_the_end_naming_each_motor() {
+    let mut bridge = spool_bridge(CommandScaling::Linear {
+        max_speed_rad_s: 1000.0,
+    });
+    let throttle = MotorResponse::Throttle { thrust_expo: 0.65 };
+    let (outcome, _) = spool(build_emulator(4, 20, false, false, throttle), &mut bridge);
+    let Err(SpoolUpFailed::Short(error)) = outcome else {
+        panic!("{outcome:?}");
+    };
+    assert_eq!(error.motors.len(), 4);
+    let text = error.to_string();
+    // 70.7 % throttle spins this motor at √(0.35·0.707 + 0.65·0.5) of full speed.
+    assert!(
+        text.starts_with("spool-up: motor 1 (ESC index 0) reports 75"),
+        "{text}"
+    );
+    assert!(text.contains("calibrate it (rig esc-calibrate)"), "{text}");
+    // Through the curve it reaches hover.
+    let curve = ThrottleCurve {
+        a_rad2_s2: 350_000.0,
+        b_rad2_s2: 650_000.0,
+        max_throttle: 1.0,
+    };
+    let mut bridge = spool_bridge(CommandScaling::Calibrated { curves: [curve; 4] });
+    let (outcome, _) = spool(build_emulator(4, 20, false, false, throttle), &mut bridge);
+    for speed in outcome.unwrap().unwrap() {
+        assert!((speed - 707.1).abs() < 0.5, "{speed}");
+    }
 }

@@ -59,8 +59,8 @@ pub trait Pacing {
         window: &mut RecordWindow,
     ) -> Result<Release, ProcessError>;
 
-    /// The clock master: since when a producer that has sent nothing counts
-    /// as silent.
+    /// Since when a producer that has sent nothing counts as silent (the
+    /// clock master's inputs, and every consumer's input).
     fn silent_since(&self) -> Instant;
 
     /// The clock master: until when it collects `tick`'s inputs, having
@@ -394,8 +394,8 @@ impl Pacing for Realtime {
     }
 
     /// A producer's silence counts from tick 0's release, not from the
-    /// start message (which comes a fixed 50 ms before it): at a slowed
-    /// period the peer timeout is only a few periods long.
+    /// start message (50 ms before it, and the CAN ESCs' spool-up more): at
+    /// a slowed period the peer timeout is only a few periods long.
     fn silent_since(&self) -> Instant {
         Instant::now()
             + Duration::from_nanos(

@@ -221,7 +221,9 @@ impl Shell {
         T: core::fmt::Debug + ZeroCopySend + Copy + Stamped + 'static,
         P: Pacing,
     {
-        let started = Instant::now();
+        // Silence counts from tick 0's release in realtime, not from the
+        // start message: with CAN ESCs the motors spool up in between.
+        let started = pacing.silent_since();
         let deadline = started + self.input_timeout;
         let mut newest: Option<T> = None;
         loop {

@@ -657,6 +657,11 @@ fn realtime_flies(name: &str) {
         bridge_text.contains("esc-bridge: pre-arm checks passed"),
         "{bridge_text}"
     );
+    // Then it spooled the motors up from rest to hover before tick 0.
+    assert!(
+        bridge_text.contains("esc-bridge: spooled up: motors at 707."),
+        "{bridge_text}"
+    );
     // The run's end: zeros for 300 ms, then disarmed, as the ESCs saw it.
     let bridge_log = read_log(&dir.join("bridge-can.log")).sent_by(BRIDGE_NODE_ID);
     let sent = census(&bridge_log);

@@ -30,21 +30,28 @@ use crate::dronecan::{
     Allocation, ArmingStatus, CanFrame, CanId, EscStatus, Message, NodeHealth, NodeId, NodeMode,
     NodeStatus, Priority, RawCommand, Receiver, RxError, SafetyState, Transmitter,
 };
-use crate::link::Received;
+use crate::link::{ForeignFrame, Received};
 use crate::sim::rpm_to_speed;
 
+mod bus_errors;
+mod error;
 mod esc_map;
 mod limits;
 pub mod prearm;
 mod scaling;
+mod spool_up;
 mod stop;
 
+pub use error::{BridgeError, UniquePrefix};
 pub use esc_map::{EscMap, EscMapError, MAX_ESC_INDEX};
 pub use limits::{
     DEFAULT_THROTTLE_CAP, DEFAULT_THROTTLE_SLEW_PER_S, Limiter, MAX_THROTTLE_SLEW_PER_S,
     ThrottleLimits, ThrottleLimitsError,
 };
 pub use scaling::CommandScaling;
+pub use spool_up::{
+    SPOOL_UP_RAMP_US, SPOOL_UP_TOLERANCE, SPOOL_UP_US, ShortMotor, SpoolUpError, SpoolUpPlan,
+};
 pub use stop::{
     DISARM_PERIOD_US, DISARM_REPEATS, MIN_ZERO_US, STOP_SEQUENCE_US, StopSequence, StopStep,
     ZERO_HOLD_US, ZERO_PERIOD_US,
@@ -72,6 +79,10 @@ pub struct BridgeConfig {
     pub stale_after_ticks: u64,
     /// Telemetry older than this many ticks: the ESC is offline (run stops).
     pub offline_after_ticks: u64,
+    /// Added to a bus-off's error: the shell's hint on the interface's
+    /// bus-off recovery (`restart-ms` 0 keeps it off), none when it is on
+    /// or unknown.
+    pub restart_hint: Option<String>,
     /// The throttle cap and slew limit. The limiter starts from the
     /// throttle of `initial_speed_rad_s`: the motors spin at that speed
     /// when tick 0 is commanded.
@@ -88,67 +99,6 @@ pub const NODE_STATUS_PRIORITY: u8 = 30;
 pub const NODE_STATUS_PERIOD_TICKS: u64 = 1000;
 /// SafetyState/ArmingStatus period, ticks (10 Hz; AP_Periph wants 2–10 Hz).
 pub const ARMING_PERIOD_TICKS: u64 = 100;
-
-/// What stops the bridge.
-#[derive(Debug, thiserror::Error)]
-pub enum BridgeError {
-    /// A message could not be serialised or segmented, or the tick's
-    /// frames would exceed [`MAX_FRAMES_PER_TICK`].
-    #[error("cannot encode {what}: {detail}")]
-    Encode {
-        /// What was being encoded, e.g. `RawCommand`.
-        what: &'static str,
-        /// The underlying error.
-        detail: String,
-    },
-    /// An ESC's telemetry is older than `offline_after_ticks`: the plant has
-    /// no rotor speed for that motor.
-    #[error(
-        "ESC of motor {motor} (ESC index {esc_index}) offline: no esc.Status for {silent_ticks} ticks (limit {limit_ticks})",
-        motor = motor + 1
-    )]
-    EscOffline {
-        /// The motor, 0-based (the message shows it 1-based).
-        motor: usize,
-        /// Its RawCommand slot.
-        esc_index: u8,
-        /// Ticks since its last esc.Status (since the start if none came).
-        silent_ticks: u64,
-        /// `offline_after_ticks`; [`FIRST_REPORT_TICKS`] at least for an ESC
-        /// that never reported.
-        limit_ticks: u64,
-    },
-    /// A frame came from our own node ID: another node has it.
-    #[error(
-        "another node on the bus uses node ID {node_id}, the bridge's: give the bridge another one (--node-id) or that node another ID"
-    )]
-    NodeIdConflict {
-        /// The contested node ID.
-        node_id: NodeId,
-    },
-    /// Nodes on the bus have no node ID and ask for one: ESCs out of the
-    /// box, which ignore commands until they have one.
-    #[error(
-        "{count} allocation request(s) on the bus: a node without a node ID (unique ID starting {first}) waits for one and ignores commands; give the ESCs IDs with `rig can-scan IFACE` (it runs the allocator) or set their CAN_NODE"
-    )]
-    WaitingForNodeId {
-        /// First 6 bytes of the first requester's unique ID.
-        first: UniquePrefix,
-        /// Requests seen.
-        count: u64,
-    },
-}
-
-/// The first 6 bytes of a unique ID (what an allocation request's first
-/// stage carries), printed as hex.
-#[derive(Clone, Copy, Debug, PartialEq, Eq)]
-pub struct UniquePrefix(pub [u8; 6]);
-
-impl std::fmt::Display for UniquePrefix {
-    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        crate::dronecan::node::HexBytes(&self.0).fmt(f)
-    }
-}
 
 /// The latest telemetry of one ESC.
 #[derive(Clone, Copy, Debug, Default)]
@@ -218,6 +168,7 @@ pub struct CanEscBridge {
     receiver: Receiver,
     /// A frame came from our node ID.
     conflict: bool,
+    bus_errors: bus_errors::BusErrors,
     /// Allocation requests seen, and the first one's unique-ID prefix.
     waiting: Option<(UniquePrefix, u64)>,
     escs: [EscTrack; MOTOR_COUNT],
@@ -251,6 +202,7 @@ impl CanEscBridge {
                 (Allocation::DATA_TYPE_ID, Allocation::SIGNATURE),
             ]),
             conflict: false,
+            bus_errors: bus_errors::BusErrors::default(),
             waiting: None,
             escs: [EscTrack::default(); MOTOR_COUNT],
             limiters,
@@ -434,8 +386,12 @@ impl CanEscBridge {
         self.stats.frames_received += 1;
         let frame = match received {
             Received::Frame(frame) => frame,
-            Received::Foreign(_) => {
+            Received::Foreign(foreign) => {
+                // Error frames among them: the counters are the wire's.
                 self.stats.unexpected_frames = self.stats.unexpected_frames.saturating_add(1);
+                if let ForeignFrame::Error(error) = foreign {
+                    self.bus_errors.accept(error);
+                }
                 return;
             }
         };
@@ -525,6 +481,33 @@ impl CanEscBridge {
             .map(|motor| (motor, self.config.esc_map.esc_index(motor)))
     }
 
+    /// Error frames decoded since the last call, each new condition once
+    /// (the shell logs them: an error-passive bus does not end the run).
+    pub fn take_bus_news(&mut self) -> Vec<crate::can_error::ErrorReport> {
+        self.bus_errors.take_news()
+    }
+
+    /// A bus-off or unacknowledged frames, a node seen on our ID, or nodes
+    /// asking for one: what the bus showed that ends a run whatever the
+    /// ESCs report.
+    pub fn bus_problem(&self) -> Result<(), BridgeError> {
+        if let Some(report) = self.bus_errors.fatal() {
+            return Err(BridgeError::Bus {
+                report: report.clone(),
+                hint: self.config.restart_hint.clone().unwrap_or_default(),
+            });
+        }
+        if self.conflict {
+            return Err(BridgeError::NodeIdConflict {
+                node_id: self.config.node_id,
+            });
+        }
+        if let Some((first, count)) = self.waiting {
+            return Err(BridgeError::WaitingForNodeId { first, count });
+        }
+        Ok(())
+    }
+
     /// The feedback for tick `tick` from the latest telemetry of each ESC.
     pub fn feedback(&mut self, tick: u64) -> Result<EscFeedback, BridgeError> {
         let mut feedback = EscFeedback {
@@ -573,14 +556,7 @@ impl CanEscBridge {
         feedback.link = self.stats;
         // What makes an ESC go silent is the better message: a node that
         // shares our ID, or ESCs still waiting for one.
-        if self.conflict {
-            return Err(BridgeError::NodeIdConflict {
-                node_id: self.config.node_id,
-            });
-        }
-        if let Some((first, count)) = self.waiting {
-            return Err(BridgeError::WaitingForNodeId { first, count });
-        }
+        self.bus_problem()?;
         match offline {
             Some(error) => Err(error),
             None => Ok(feedback),

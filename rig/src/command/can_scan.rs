@@ -4,8 +4,9 @@
 //! GetNodeInfo, and runs the allocation server so that nodes without a node
 //! ID get one and show up. It prints each node (ID, name, unique ID,
 //! health, mode, uptime, the ESC indices it reports and their rates), the
-//! interface's state, any other node sending RawCommand and any other
-//! allocator.
+//! interface's state and the controller errors it reported (bus-off,
+//! error-passive, no ACK, …, decoded), any other node sending RawCommand
+//! and any other allocator.
 
 use std::path::PathBuf;
 
@@ -63,8 +64,17 @@ struct ScanReport {
     our_node_id: u8,
     allocator: &'static str,
     granted: Vec<Grant>,
+    /// The controller's error conditions during the scan, decoded, with
+    /// how many error frames reported each.
+    controller_errors: Vec<ControllerError>,
     #[serde(flatten)]
     census: CensusReport,
+}
+
+#[derive(Serialize)]
+struct ControllerError {
+    condition: String,
+    frames: u64,
 }
 
 /// Runs `rig can-scan`.
@@ -169,6 +179,14 @@ pub fn execute(args: CanScanArgs) -> Result<(), Failure> {
         our_node_id: node_id.get(),
         allocator: allocator_state,
         granted,
+        controller_errors: node
+            .bus_errors()
+            .iter()
+            .map(|(condition, frames)| ControllerError {
+                condition: condition.clone(),
+                frames: *frames,
+            })
+            .collect(),
         census: census.report(),
     };
     if args.json {
@@ -260,6 +278,12 @@ fn print_report(report: &ScanReport) {
             ids.iter().map(u8::to_string).collect::<Vec<_>>().join(", ")
         }
     };
+    for error in &report.controller_errors {
+        println!(
+            "CAN controller: {} ({} error frames)",
+            error.condition, error.frames
+        );
+    }
     println!(
         "RawCommand senders: {}",
         list(&report.census.raw_command_senders)

@@ -51,7 +51,16 @@ pub(super) fn supervise(
     let ticks = run.scenario.ticks();
 
     await_ready(run, health, inbox, processes, options.ready_timeout)?;
-    let started = start(run, control, wakers, ticks)?;
+    // Realtime on CAN ESCs: the bridge spools the motors up from rest
+    // before tick 0, which is released that much later.
+    let spool_up = match (run.plan.mode, options.can.is_some()) {
+        (RunMode::Realtime, true) => Duration::from_nanos(
+            (esc_bridge::bridge::SPOOL_UP_US as f64 * 1000.0 * run.plan.period_ns as f64
+                / rig_msgs::TICK_PERIOD_NS as f64) as u64,
+        ),
+        _ => Duration::ZERO,
+    };
+    let started = start(run, control, wakers, ticks, spool_up)?;
     // 3. Record.
     let telemetry_path = options.out_dir.join("telemetry.csv");
     let mut telemetry = if options.telemetry {
@@ -70,7 +79,7 @@ pub(super) fn supervise(
     let mut last_link: Option<rig_msgs::EscLinkStats> = None;
     let mut last_published_progress: Option<u64> = None;
     let stall_timeout = run.plan.input_timeout() + Duration::from_millis(500);
-    let mut last_advance = Instant::now();
+    let mut last_advance = started;
     let mut last_recorded = 0;
     let mut wall_s: Option<f64> = None;
     let mut all_recorded_at: Option<Instant> = None;
@@ -273,16 +282,20 @@ fn await_ready(
 }
 
 /// Sends the start (realtime: tick 0 released [`REALTIME_START_DELAY`]
-/// from now) and returns when it went out.
+/// plus `spool_up` from now) and returns when the run's wall time begins:
+/// when the start went out, after the spool-up.
 fn start(
     run: &ResolvedRun,
     control: &iceoryx2::port::publisher::Publisher<Transport, RunControl, ()>,
     wakers: &[ipc::Waker],
     ticks: u64,
+    spool_up: Duration,
 ) -> Result<Instant, LaunchError> {
     let start_monotonic_ns = match run.plan.mode {
         RunMode::Lockstep => 0,
-        RunMode::Realtime => monotonic_now_ns() + REALTIME_START_DELAY.as_nanos() as u64,
+        RunMode::Realtime => {
+            monotonic_now_ns() + (REALTIME_START_DELAY + spool_up).as_nanos() as u64
+        }
     };
     let started = Instant::now();
     send_control(
@@ -298,7 +311,7 @@ fn start(
         },
     )?;
 
-    Ok(started)
+    Ok(started + spool_up)
 }
 
 /// `timing.json`'s content (without the ESC link's interface name, which

@@ -230,6 +230,33 @@ fn issue_15_esc_calibrate_recovers_the_emulated_curve_and_a_run_flies_through_it
         "{}",
         text(&output)
     );
+    // Uncalibrated, the linear command spins these ESCs 7 % above hover:
+    // the spool-up before tick 0 refuses the run, naming every motor.
+    let uncalibrated_id = rig_tests::unique_rig_id("vcan_uncalibrated");
+    let args = run_args(&["--emulated-escs"]);
+    let calibration_at = args
+        .iter()
+        .position(|arg| arg == "--esc-calibration")
+        .unwrap();
+    let args: Vec<&str> = args
+        .iter()
+        .enumerate()
+        .filter(|(at, _)| !(calibration_at..=calibration_at + 1).contains(at))
+        .map(|(_, arg)| arg.as_str())
+        .collect();
+    let output = rig_run(
+        &scenario,
+        &dir.join("uncalibrated"),
+        &uncalibrated_id,
+        &args,
+    );
+    remove_rig_files(&uncalibrated_id);
+    assert_eq!(output.status.code(), Some(4), "{}", text(&output));
+    for motor in 1..=4 {
+        let named = format!("motor {motor} (ESC index {}) reports 75", motor - 1);
+        assert!(text(&output).contains(&named), "{named}: {}", text(&output));
+    }
+    assert!(text(&output).contains("calibrate it (rig esc-calibrate)"));
     // The run through the calibration flies as the in-process one does.
     sim_telemetry(&scenario, &dir.join("sim"), &["--duration-s", "6"]);
     let rig_id = rig_tests::unique_rig_id("vcan_calibrated");

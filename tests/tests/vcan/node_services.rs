@@ -553,3 +553,39 @@ fn issue_15_a_run_on_escs_still_waiting_for_an_id_is_refused_naming_them_not_off
     assert!(!stderr.contains("offline"), "{stderr}");
     let _ = std::fs::remove_dir_all(dir);
 }
+
+#[test]
+fn issue_15_can_scan_decodes_the_controllers_error_frames() {
+    let _serial = serial();
+    require_bus();
+    let dir = scratch_dir("vcan-scan-errors");
+    let scan = Scan::start(&dir, "scan", &["--duration-s", "3", "--no-allocator"]);
+    // What a controller would report (vcan has none): error-passive with
+    // its counters, a frame nobody acknowledged, and the same again.
+    for frame in [
+        "20000204#0020000000008001",
+        "20000020#0000000000000000",
+        "20000020#0000000000000000",
+    ] {
+        let sent = Command::new("cansend")
+            .args([interface().as_str(), frame])
+            .status()
+            .unwrap();
+        assert!(sent.success(), "cansend {frame}: {sent}");
+    }
+    let report = scan.report();
+    let errors = report["controller_errors"].as_array().unwrap();
+    let found = |start: &str| {
+        errors
+            .iter()
+            .find(|error| error["condition"].as_str().unwrap().starts_with(start))
+            .unwrap_or_else(|| panic!("no `{start}` in {report:#}"))["frames"]
+            .as_u64()
+    };
+    assert_eq!(found("error-passive: an error counter passed 127"), Some(1));
+    assert_eq!(
+        found("no ACK: no other node acknowledged our frame"),
+        Some(2)
+    );
+    let _ = std::fs::remove_dir_all(dir);
+}

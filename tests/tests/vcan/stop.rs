@@ -238,10 +238,10 @@ fn way_out(way: WayOut) {
             .unwrap(),
     );
     let esc_sim_log = out.join("logs/esc-sim.log");
-    // Armed means the bridge is in its tick loop; a second of flight more.
+    // Spooled up means tick 0 is next; a second of flight more.
     wait_for_line(
-        &esc_sim_log,
-        "esc-sim: armed",
+        &out.join("logs/esc-bridge.log"),
+        "esc-bridge: spooled up",
         launcher.child(),
         Duration::from_secs(60),
     );
@@ -351,12 +351,9 @@ impl Drop for LinkBackUp {
     }
 }
 
-#[test]
-fn issue_15_vcan_an_interface_going_down_mid_run_is_named_and_the_stop_still_tried() {
-    let _serial = serial();
-    require_bus();
-    let rig_id = unique_rig_id("vcan_link_down");
-    let dir = scratch_dir("vcan-link-down");
+/// A realtime run of hover-pulse on the emulator, 60 s long, waited for
+/// until a second after the spool-up: the launcher, and the run's folder.
+fn flying_run(dir: &Path, rig_id: &str) -> (Reaped, std::path::PathBuf) {
     let out = dir.join("run");
     let period_us = VM_PERIOD_US.to_string();
     let scenario = scenario_path("hover-pulse");
@@ -364,7 +361,7 @@ fn issue_15_vcan_an_interface_going_down_mid_run_is_named_and_the_stop_still_tri
     let mut launcher = Reaped::new(
         Command::new(rig_binary())
             .args(["run", scenario.to_str().unwrap()])
-            .args(["--out", out.to_str().unwrap(), "--rig-id", &rig_id])
+            .args(["--out", out.to_str().unwrap(), "--rig-id", rig_id])
             .args(["--can", &iface, "--ready-timeout-s", "25"])
             .args(["--mode", "realtime", "--period-us", &period_us])
             .args(["--duration-s", "60", "--peer-timeout-ms", "2000"])
@@ -377,12 +374,23 @@ fn issue_15_vcan_an_interface_going_down_mid_run_is_named_and_the_stop_still_tri
             .unwrap(),
     );
     wait_for_line(
-        &out.join("logs/esc-sim.log"),
-        "esc-sim: armed",
+        &out.join("logs/esc-bridge.log"),
+        "esc-bridge: spooled up",
         launcher.child(),
         Duration::from_secs(60),
     );
     std::thread::sleep(Duration::from_secs(1));
+    (launcher, out)
+}
+
+#[test]
+fn issue_15_vcan_an_interface_going_down_mid_run_is_named_and_the_stop_still_tried() {
+    let _serial = serial();
+    require_bus();
+    let rig_id = unique_rig_id("vcan_link_down");
+    let dir = scratch_dir("vcan-link-down");
+    let iface = interface();
+    let (mut launcher, out) = flying_run(&dir, &rig_id);
     let bridge_pid = child_pid(launcher.child().id(), "esc-bridge");
     let _back_up = LinkBackUp(iface.clone());
     set_link(&iface, "down");
@@ -403,6 +411,36 @@ fn issue_15_vcan_an_interface_going_down_mid_run_is_named_and_the_stop_still_tri
     assert!(bridge_text.contains(&down), "{bridge_text}");
     assert!(
         bridge_text.contains("steps of the stop sequence were refused by the bus"),
+        "{bridge_text}"
+    );
+    let _ = std::fs::remove_dir_all(dir);
+}
+
+#[test]
+fn issue_15_vcan_a_bus_off_error_frame_stops_the_run_with_its_cause() {
+    let _serial = serial();
+    require_bus();
+    let rig_id = unique_rig_id("vcan_bus_off");
+    let dir = scratch_dir("vcan-bus-off");
+    let (mut launcher, out) = flying_run(&dir, &rig_id);
+    // vcan has no controller: cansend writes the error frame a controller
+    // would (CAN_ERR_FLAG | CAN_ERR_BUSOFF), and the kernel delivers it to
+    // every socket that asked for error frames.
+    let sent = Command::new("cansend")
+        .args([interface().as_str(), "20000040#0000000000000000"])
+        .status()
+        .expect("run cansend");
+    assert!(sent.success(), "cansend: {sent}");
+    let status = wait_exit(launcher.child(), Duration::from_secs(30));
+    remove_rig_files(&rig_id);
+    let stderr = std::fs::read_to_string(dir.join("rig.stderr")).unwrap();
+    assert_eq!(status.code(), Some(4), "{status}\n{stderr}");
+    let cause =
+        "CAN controller error: bus-off: the controller saw too many errors and left the bus";
+    assert!(stderr.contains(cause), "`{cause}` not in:\n{stderr}");
+    let bridge_text = std::fs::read_to_string(out.join("logs/esc-bridge.log")).unwrap();
+    assert!(
+        bridge_text.contains("esc-bridge: ESCs disarmed"),
         "{bridge_text}"
     );
     let _ = std::fs::remove_dir_all(dir);
