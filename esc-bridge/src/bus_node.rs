@@ -19,8 +19,8 @@ use crate::dronecan::node::{
 use crate::dronecan::{
     Allocation, ArmingStatus, BoundedBytes, CanId, EncodeError, EscStatus, ExecuteOpcodeResponse,
     GetNodeInfoRequest, GetNodeInfoResponse, GetSetResponse, Message, NodeId, NodeStatus, Port,
-    Priority, RawCommand, ReceivedTransfer, Receiver, SafetyState, ServicePayload, SoftwareVersion,
-    TransferId, Transmitter, UniqueId,
+    Priority, RawCommand, ReceivedTransfer, Receiver, RpmCommand, SafetyState, ServicePayload,
+    SoftwareVersion, TransferId, Transmitter, UniqueId,
 };
 use crate::link::{CanBus, ForeignFrame, LinkError, Received};
 use crate::state_file::{read_if_present, write_whole};
@@ -213,7 +213,7 @@ pub struct BusNode<B: CanBus, C: FnMut() -> u64> {
 }
 
 /// The ports every bench tool listens to.
-fn listened_ports() -> [(Port, u64); 10] {
+fn listened_ports() -> [(Port, u64); 11] {
     [
         (
             Port::Message(NodeStatus::DATA_TYPE_ID),
@@ -223,6 +223,10 @@ fn listened_ports() -> [(Port, u64); 10] {
         (
             Port::Message(RawCommand::DATA_TYPE_ID),
             RawCommand::SIGNATURE,
+        ),
+        (
+            Port::Message(RpmCommand::DATA_TYPE_ID),
+            RpmCommand::SIGNATURE,
         ),
         (
             Port::Message(Allocation::DATA_TYPE_ID),

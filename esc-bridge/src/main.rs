@@ -28,14 +28,14 @@ use std::time::{Duration, SystemTime, UNIX_EPOCH};
 use esc_bridge::SimEscBank;
 use esc_bridge::bridge::prearm::PreArmConfig;
 use esc_bridge::bridge::{
-    BridgeConfig, CanEscBridge, CommandScaling, SPOOL_UP_RAMP_US, SpoolUpPlan,
+    BridgeConfig, CanEscBridge, CommandScaling, EscCommand, SPOOL_UP_RAMP_US, SpoolUpPlan,
 };
 use esc_bridge::bring_up::{SpoolUpPeriods, bring_up};
 use esc_bridge::bus_node::{AllocatorSetup, BusNode, load_table, quadrig_node};
 use esc_bridge::dronecan::NodeId;
 use esc_bridge::dronecan::node::DEFAULT_DISCOVERY_US;
 use esc_bridge::link::{CanBus, LoggedBus};
-use esc_bridge::setup::{CanSetup, EscSetup};
+use esc_bridge::setup::{CanSetup, EscCommandKind, EscSetup};
 use esc_bridge::socketcan_bus::SocketCanBus;
 use iceoryx2::port::publisher::Publisher;
 use iceoryx2::port::subscriber::Subscriber;
@@ -185,6 +185,12 @@ fn bridge_config(setup: &EscSetup, can: &CanSetup) -> Result<BridgeConfig, Proce
         scaling: match can.throttle_curves {
             Some(curves) => CommandScaling::Calibrated { curves },
             None => CommandScaling::Linear {
+                max_speed_rad_s: setup.motor.max_speed_rad_s,
+            },
+        },
+        command: match can.esc_command {
+            EscCommandKind::Raw => EscCommand::Raw,
+            EscCommandKind::Rpm => EscCommand::Rpm {
                 max_speed_rad_s: setup.motor.max_speed_rad_s,
             },
         },

@@ -52,10 +52,23 @@ pub struct CanSetup {
     /// calibration file (`rig run --esc-calibration`); none: RawCommand is
     /// scaled linearly to the top speed, as the simulated bank takes it.
     pub throttle_curves: Option<[ThrottleCurve; rig_msgs::MOTOR_COUNT]>,
+    /// What the bridge sends: `raw` (RawCommand, throttle) or `rpm`
+    /// (RPMCommand, for ESCs in closed-loop speed control).
+    pub esc_command: EscCommandKind,
     /// Realtime: the allocation table of the bridge's allocation server,
     /// which runs while the bridge listens before the run; none: the
     /// server is off.
     pub allocation_table: Option<PathBuf>,
+}
+
+/// The command type on the bus, as configured.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum EscCommandKind {
+    /// `uavcan.equipment.esc.RawCommand`.
+    Raw,
+    /// `uavcan.equipment.esc.RPMCommand`.
+    Rpm,
 }
 
 /// `esc_map = "0,1,2,3"`, as on the command line.
@@ -86,6 +99,8 @@ pub mod emulator_defaults {
     pub const COMMAND_TIMEOUT_MS: u64 = 200;
     /// Supply voltage reported in esc.Status, V.
     pub const SUPPLY_VOLTAGE_V: f32 = 16.0;
+    /// Motor temperature reported in esc.StatusExtended, °C: a room.
+    pub const MOTOR_TEMPERATURE_DEG_C: i16 = 25;
 }
 
 /// What `esc-sim` is built from, resolved by `rig esc-sim` or by the
@@ -129,6 +144,9 @@ pub struct EmulatorSetup {
     pub command_timeout_ms: u64,
     /// Supply voltage reported in esc.Status, V, 0..=100.
     pub supply_voltage_v: f32,
+    /// Motor temperature reported in esc.StatusExtended, °C, −40..=150 (the
+    /// emulator has no thermal model).
+    pub motor_temperature_deg_c: i16,
     /// Keep the motors at zero until SafetyState and ArmingStatus allow
     /// them to run.
     pub require_arming: bool,
@@ -166,6 +184,9 @@ pub enum EmulatorSetupError {
     /// A supply voltage outside 0..=100 V (or not a number).
     #[error("a supply voltage of {0} V is outside 0..=100 V")]
     SupplyVoltage(f32),
+    /// A motor temperature outside −40..=150 °C.
+    #[error("a motor temperature of {0} °C is outside -40..=150 °C")]
+    MotorTemperature(i16),
     /// A thrust expo outside 0..=1 (or not a number).
     #[error("a thrust expo of {0} is outside 0..=1")]
     ThrustExpo(f64),
@@ -195,6 +216,7 @@ impl EmulatorSetup {
             status_rate_hz: emulator_defaults::STATUS_RATE_HZ,
             command_timeout_ms: emulator_defaults::COMMAND_TIMEOUT_MS,
             supply_voltage_v: emulator_defaults::SUPPLY_VOLTAGE_V,
+            motor_temperature_deg_c: emulator_defaults::MOTOR_TEMPERATURE_DEG_C,
             require_arming: true,
             duration_s: None,
             can_log: None,
@@ -221,6 +243,11 @@ impl EmulatorSetup {
         if !(self.supply_voltage_v.is_finite() && (0.0..=100.0).contains(&self.supply_voltage_v)) {
             return Err(EmulatorSetupError::SupplyVoltage(self.supply_voltage_v));
         }
+        if !(-40..=150).contains(&self.motor_temperature_deg_c) {
+            return Err(EmulatorSetupError::MotorTemperature(
+                self.motor_temperature_deg_c,
+            ));
+        }
         if let MotorResponse::Throttle { thrust_expo } = self.motor_response
             && !(0.0..=1.0).contains(&thrust_expo)
         {
@@ -243,6 +270,7 @@ impl EmulatorSetup {
             command_timeout_ticks: self.command_timeout_ms * 1_000_000 / TICK_PERIOD_NS,
             status_period_ticks: u64::from(1000 / self.status_rate_hz),
             supply_voltage_v: self.supply_voltage_v,
+            motor_temperature_deg_c: self.motor_temperature_deg_c,
             require_arming: self.require_arming,
         };
         // The emulator's own checks (ESC count, node IDs), before any

@@ -161,7 +161,13 @@ impl Motor {
 
     /// Runs one step with RawCommand `raw`; returns the mean speed over it.
     pub fn step(&mut self, raw: i16) -> f64 {
-        let target = self.response.steady_speed_rad_s(raw, &self.params);
+        self.step_to(self.response.steady_speed_rad_s(raw, &self.params))
+    }
+
+    /// Runs one step towards `target_rad_s` directly (a closed-loop speed
+    /// controller's set-point); returns the mean speed over it.
+    pub fn step_to(&mut self, target_rad_s: f64) -> f64 {
+        let target = target_rad_s;
         let start = self.speed_rad_s;
         self.speed_rad_s = target + (start - target) * self.decay;
         target + (start - target) * self.mean_decay
@@ -205,6 +211,9 @@ impl SimEscBank {
             voltage_v: [f32::NAN; MOTOR_COUNT],
             current_a: [f32::NAN; MOTOR_COUNT],
             temperature_k: [f32::NAN; MOTOR_COUNT],
+            esc_input_pct: [f32::NAN; MOTOR_COUNT],
+            esc_output_pct: [f32::NAN; MOTOR_COUNT],
+            motor_temperature_k: [f32::NAN; MOTOR_COUNT],
             ..Default::default()
         };
         for (index, motor) in self.motors.iter_mut().enumerate() {

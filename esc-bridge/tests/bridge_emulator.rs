@@ -5,7 +5,7 @@
 use std::time::Duration;
 
 use esc_bridge::bridge::{
-    BridgeConfig, BridgeError, CanEscBridge, CommandScaling, EscMap, EscMapError,
+    BridgeConfig, BridgeError, CanEscBridge, CommandScaling, EscCommand, EscMap, EscMapError,
     MAX_THROTTLE_SLEW_PER_S, ThrottleLimits, ZERO_HOLD_US,
 };
 use esc_bridge::can_error::ErrorFrame;
@@ -35,6 +35,7 @@ fn bridge_config(esc_map: EscMap) -> BridgeConfig {
             max_speed_rad_s: MOTOR.max_speed_rad_s,
         },
         restart_hint: None,
+        command: EscCommand::Raw,
         initial_speed_rad_s: HOVER,
         stale_after_ticks: 30,
         offline_after_ticks: 250,
@@ -58,6 +59,7 @@ fn emulator_config() -> EmulatorConfig {
         command_timeout_ticks: 200,
         status_period_ticks: 10,
         supply_voltage_v: 16.0,
+        motor_temperature_deg_c: 25,
         require_arming: true,
         dynamic_node_ids: false,
         restored: Vec::new(),
@@ -711,4 +713,49 @@ fn the_stop_sequence_holds_zero_then_disarms_the_emulated_escs_and_nothing_spins
             .is_empty()
     );
     assert!(bridge.arm_frames().expect("arm").is_empty());
+}
+
+#[test]
+fn status_extended_reaches_the_feedback_in_realtime() {
+    let mut bridge = CanEscBridge::new(bridge_config(EscMap::IDENTITY));
+    let (mut bridge_end, mut esc_end) = LoopbackBus::pair();
+    let mut emulator = EscEmulator::new(emulator_config()).expect("emulator");
+    let speeds = [300.0, 400.0, 500.0, 600.0];
+    let mut feedback = None;
+    // Status every 10 ticks, StatusExtended after every 5th: by tick 60
+    // every ESC has sent one.
+    for tick in 0..60u64 {
+        for frame in bridge
+            .command_frames(&command(tick, speeds))
+            .expect("frames")
+            .iter()
+        {
+            bridge_end.send(frame).expect("send");
+        }
+        while let Some(received) = esc_end.receive(Duration::ZERO).expect("rx") {
+            emulator.accept(&received, tick, tick * 1000);
+        }
+        emulator
+            .step(tick, &mut |frame: &CanFrame| {
+                esc_end.send(frame).expect("send")
+            })
+            .expect("step");
+        while let Some(received) = bridge_end.receive(Duration::ZERO).expect("rx") {
+            bridge.accept(&received, tick, tick * 1000);
+        }
+        feedback = Some(bridge.feedback(tick).expect("feedback"));
+    }
+    let feedback = feedback.expect("ran");
+    for (motor, speed) in speeds.iter().enumerate() {
+        // The linear command, in whole percent, as received and as applied.
+        let pct = (speed / MOTOR.max_speed_rad_s * 100.0).round() as f32;
+        assert_eq!(feedback.esc_input_pct[motor], pct, "{feedback:?}");
+        assert_eq!(feedback.esc_output_pct[motor], pct, "{feedback:?}");
+        assert_eq!(feedback.motor_temperature_k[motor], 25.0 + 273.15);
+        assert_eq!(feedback.esc_status_flags[motor], 0, "armed, commanded");
+    }
+    assert_eq!(bridge.stats().unexpected_frames, 0, "{:?}", bridge.stats());
+    // The simulated bank reports none of it.
+    let bank = SimEscBank::new(MOTOR, HOVER, DT).update(&command(0, speeds));
+    assert!(bank.esc_output_pct.iter().all(|pct| pct.is_nan()));
 }

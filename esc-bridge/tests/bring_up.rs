@@ -6,8 +6,8 @@
 
 use esc_bridge::bridge::prearm::{PreArmConfig, PreArmProblem};
 use esc_bridge::bridge::{
-    BridgeConfig, CanEscBridge, CommandScaling, EscMap, SPOOL_UP_RAMP_US, SPOOL_UP_US, SpoolUpPlan,
-    ThrottleLimits,
+    BridgeConfig, CanEscBridge, CommandScaling, EscCommand, EscMap, SPOOL_UP_RAMP_US, SPOOL_UP_US,
+    SpoolUpPlan, ThrottleLimits,
 };
 use esc_bridge::bring_up::{
     BringUpError, LISTEN_MAX_US, LISTEN_MIN_US, SpoolUpFailed, SpoolUpPeriods, bring_up, spool_up,
@@ -77,6 +77,7 @@ fn build_emulator(
         // 50 Hz, AP_Periph's default.
         status_period_ticks: 20,
         supply_voltage_v: 16.0,
+        motor_temperature_deg_c: 25,
         require_arming: true,
         dynamic_node_ids: dynamic,
         restored,
@@ -318,6 +319,7 @@ fn spool_bridge(scaling: CommandScaling) -> CanEscBridge {
         esc_map: EscMap::IDENTITY,
         scaling,
         restart_hint: None,
+        command: EscCommand::Raw,
         initial_speed_rad_s: 707.1,
         stale_after_ticks: 30,
         offline_after_ticks: 250,

@@ -88,6 +88,7 @@ fn the_census_finds_every_emulated_esc_with_its_info_and_rate() {
         command_timeout_ticks: 200,
         status_period_ticks: 10,
         supply_voltage_v: 16.0,
+        motor_temperature_deg_c: 25,
         require_arming: true,
         dynamic_node_ids: false,
         restored: Vec::new(),

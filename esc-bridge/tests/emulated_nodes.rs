@@ -38,6 +38,7 @@ fn config(dynamic: bool, restored: Vec<([u8; 16], SavedParams)>) -> EmulatorConf
         command_timeout_ticks: 200,
         status_period_ticks: 10,
         supply_voltage_v: 16.0,
+        motor_temperature_deg_c: 25,
         require_arming: true,
         dynamic_node_ids: dynamic,
         restored,

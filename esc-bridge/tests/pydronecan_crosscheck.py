@@ -32,6 +32,8 @@ TYPES = {
     "NodeStatus": dronecan.uavcan.protocol.NodeStatus,
     "SafetyState": dronecan.ardupilot.indication.SafetyState,
     "ArmingStatus": dronecan.uavcan.equipment.safety.ArmingStatus,
+    "EscStatusExtended": dronecan.uavcan.equipment.esc.StatusExtended,
+    "RpmCommand": dronecan.uavcan.equipment.esc.RPMCommand,
 }
 NAME_OF_FULL_NAME = {cls.full_name: name for name, cls in TYPES.items()}
 FLOAT_FIELDS = {"voltage", "current", "temperature"}
@@ -53,7 +55,7 @@ def fields(message):
             out[name] = f32_bits(value)
         elif isinstance(value, int):
             out[name] = value
-        else:  # the RawCommand array
+        else:  # the RawCommand and RPMCommand arrays
             out[name] = list(value)
     return out
 
@@ -131,6 +133,21 @@ def random_inputs(rng, name):
             "sub_mode": rng.randint(0, 255),
             "vendor_specific_status_code": rng.getrandbits(16),
         }
+    if name == "EscStatusExtended":
+        # Unsigned fields within their widths (pydronecan refuses wider
+        # unsigned values), the temperature beyond int9 to exercise the
+        # saturated cast.
+        return {
+            "input_pct": rng.randint(0, 127),
+            "output_pct": rng.randint(0, 127),
+            "motor_temperature_degC": rng.randint(-300, 300),
+            "motor_angle": rng.randint(0, 511),
+            "status_flags": rng.getrandbits(19),
+            "esc_index": rng.randint(0, 31),
+        }
+    if name == "RpmCommand":
+        return {"rpm": [rng.randint(-131072, 131071) if rng.random() < 0.9 else rng.randint(-400000, 400000)
+                        for _ in range(rng.randint(1, 20))]}
     return {"status": rng.randint(0, 255)}
 
 

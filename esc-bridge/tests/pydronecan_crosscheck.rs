@@ -27,9 +27,9 @@ use std::fmt::Write as _;
 use std::path::PathBuf;
 
 use esc_bridge::dronecan::{
-    ArmingStatus, CanFrame, EscStatus, Message, NodeHealth, NodeId, NodeMode, NodeStatus, Priority,
-    RawCommand, ReceivedTransfer, Receiver, SafetyState, TransferFrames, TransferId, Transmitter,
-    encode_transfer, f16_bits_to_f32, parse_candump_line,
+    ArmingStatus, CanFrame, EscStatus, EscStatusExtended, Message, NodeHealth, NodeId, NodeMode,
+    NodeStatus, Priority, RawCommand, ReceivedTransfer, Receiver, RpmCommand, SafetyState,
+    TransferFrames, TransferId, Transmitter, encode_transfer, f16_bits_to_f32, parse_candump_line,
 };
 use serde_json::{Value, json};
 
@@ -92,7 +92,7 @@ fn float(rng: &mut SplitMix64) -> f32 {
     }
 }
 
-/// One message of any of the five types.
+/// One message of any of the seven types.
 #[derive(Clone, Debug)]
 enum Sample {
     RawCommand(RawCommand),
@@ -100,6 +100,8 @@ enum Sample {
     NodeStatus(NodeStatus),
     SafetyState(SafetyState),
     ArmingStatus(ArmingStatus),
+    EscStatusExtended(EscStatusExtended),
+    RpmCommand(RpmCommand),
 }
 
 fn node_mode(code: u8) -> NodeMode {
@@ -169,7 +171,7 @@ fn int(fields: &Value, name: &str) -> i64 {
 
 impl Sample {
     fn random(rng: &mut SplitMix64, index: usize) -> Self {
-        match index % 5 {
+        match index % 7 {
             0 => {
                 // 1..=20 ESCs: five or more are multi-frame.
                 let count = 1 + rng.below(20) as usize;
@@ -203,9 +205,25 @@ impl Sample {
             3 => Self::SafetyState(SafetyState {
                 status: rng.next_u64() as u8,
             }),
-            _ => Self::ArmingStatus(ArmingStatus {
+            4 => Self::ArmingStatus(ArmingStatus {
                 status: rng.next_u64() as u8,
             }),
+            5 => Self::EscStatusExtended(EscStatusExtended {
+                // Beyond each field's width now and then: saturated.
+                input_pct: rng.next_u64() as u8,
+                output_pct: rng.next_u64() as u8,
+                motor_temperature_deg_c: rng.below(700) as i16 - 350,
+                motor_angle_deg: rng.below(600) as u16,
+                status_flags: rng.next_u64() as u32 >> 12,
+                esc_index: rng.below(40) as u8,
+            }),
+            _ => {
+                let count = 1 + rng.below(20) as usize;
+                let rpm: Vec<i32> = (0..count)
+                    .map(|_| rng.below(300_000) as i32 - 150_000)
+                    .collect();
+                Self::RpmCommand(RpmCommand::new(&rpm).expect("≤ 20 set-points"))
+            }
         }
     }
 
@@ -244,6 +262,23 @@ impl Sample {
             "ArmingStatus" => Self::ArmingStatus(ArmingStatus {
                 status: uint(input, "status") as u8,
             }),
+            "EscStatusExtended" => Self::EscStatusExtended(EscStatusExtended {
+                input_pct: uint(input, "input_pct") as u8,
+                output_pct: uint(input, "output_pct") as u8,
+                motor_temperature_deg_c: int(input, "motor_temperature_degC") as i16,
+                motor_angle_deg: uint(input, "motor_angle") as u16,
+                status_flags: uint(input, "status_flags") as u32,
+                esc_index: uint(input, "esc_index") as u8,
+            }),
+            "RpmCommand" => {
+                let rpm: Vec<i32> = field(input, "rpm")
+                    .as_array()
+                    .expect("rpm array")
+                    .iter()
+                    .map(|value| value.as_i64().expect("rpm item") as i32)
+                    .collect();
+                Self::RpmCommand(RpmCommand::new(&rpm).expect("≤ 20 set-points"))
+            }
             other => panic!("unknown type {other} from the script"),
         }
     }
@@ -255,6 +290,8 @@ impl Sample {
             Some(NodeStatus::DATA_TYPE_ID) => transfer.decode().map(Self::NodeStatus),
             Some(SafetyState::DATA_TYPE_ID) => transfer.decode().map(Self::SafetyState),
             Some(ArmingStatus::DATA_TYPE_ID) => transfer.decode().map(Self::ArmingStatus),
+            Some(EscStatusExtended::DATA_TYPE_ID) => transfer.decode().map(Self::EscStatusExtended),
+            Some(RpmCommand::DATA_TYPE_ID) => transfer.decode().map(Self::RpmCommand),
             other => panic!("unexpected data type {other:?}"),
         };
         decoded.unwrap_or_else(|error| panic!("decoding {transfer:?}: {error}"))
@@ -267,6 +304,8 @@ impl Sample {
             Self::NodeStatus(_) => "NodeStatus",
             Self::SafetyState(_) => "SafetyState",
             Self::ArmingStatus(_) => "ArmingStatus",
+            Self::EscStatusExtended(_) => "EscStatusExtended",
+            Self::RpmCommand(_) => "RpmCommand",
         }
     }
 
@@ -282,6 +321,8 @@ impl Sample {
             Self::NodeStatus(m) => encode_transfer(m, priority, source, transfer_id),
             Self::SafetyState(m) => encode_transfer(m, priority, source, transfer_id),
             Self::ArmingStatus(m) => encode_transfer(m, priority, source, transfer_id),
+            Self::EscStatusExtended(m) => encode_transfer(m, priority, source, transfer_id),
+            Self::RpmCommand(m) => encode_transfer(m, priority, source, transfer_id),
         }
         .unwrap_or_else(|error| panic!("encoding {self:?}: {error}"))
     }
@@ -308,6 +349,15 @@ impl Sample {
             }),
             Self::SafetyState(m) => json!({ "status": m.status }),
             Self::ArmingStatus(m) => json!({ "status": m.status }),
+            Self::EscStatusExtended(m) => json!({
+                "input_pct": m.input_pct,
+                "output_pct": m.output_pct,
+                "motor_temperature_degC": m.motor_temperature_deg_c,
+                "motor_angle": m.motor_angle_deg,
+                "status_flags": m.status_flags,
+                "esc_index": m.esc_index,
+            }),
+            Self::RpmCommand(m) => json!({ "rpm": m.rpm() }),
         }
     }
 }
@@ -332,6 +382,11 @@ fn all_types_receiver() -> Receiver {
         (NodeStatus::DATA_TYPE_ID, NodeStatus::SIGNATURE),
         (SafetyState::DATA_TYPE_ID, SafetyState::SIGNATURE),
         (ArmingStatus::DATA_TYPE_ID, ArmingStatus::SIGNATURE),
+        (
+            EscStatusExtended::DATA_TYPE_ID,
+            EscStatusExtended::SIGNATURE,
+        ),
+        (RpmCommand::DATA_TYPE_ID, RpmCommand::SIGNATURE),
     ])
 }
 

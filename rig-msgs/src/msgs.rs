@@ -242,7 +242,7 @@ pub struct MotorCommand {
 /// bit-identical to the same run with the simulated bank.
 #[repr(C)]
 #[derive(Clone, Copy, Debug, Default, PartialEq, ZeroCopySend)]
-#[type_name("rig_msgs::EscFeedback.v4")]
+#[type_name("rig_msgs::EscFeedback.v5")]
 pub struct EscFeedback {
     /// Tick k, answering [`MotorCommand`] k.
     pub stamp: Stamp,
@@ -263,6 +263,15 @@ pub struct EscFeedback {
     pub temperature_k: [f32; MOTOR_COUNT],
     /// Each ESC's own error counter (`esc.Status.error_count`).
     pub error_count: [u32; MOTOR_COUNT],
+    /// The command each ESC says it received, % (`esc.StatusExtended`;
+    /// NaN: not reported).
+    pub esc_input_pct: [f32; MOTOR_COUNT],
+    /// The output each ESC applies to its motor, % (NaN: not reported).
+    pub esc_output_pct: [f32; MOTOR_COUNT],
+    /// Motor temperature, K (NaN: not reported).
+    pub motor_temperature_k: [f32; MOTOR_COUNT],
+    /// Each ESC's manufacturer-specific status flags (0: none reported).
+    pub esc_status_flags: [u32; MOTOR_COUNT],
     /// Health of the link to the ESCs, cumulative over the run.
     pub link: EscLinkStats,
 }
@@ -374,7 +383,7 @@ const _: () = assert!(size_of::<Disturbance>() == 24 + 16 + 72 + 96);
 const _: () = assert!(size_of::<ControllerDebug>() == 7 * 24 + 16 + 8);
 const _: () = assert!(size_of::<MotorCommand>() == 24 + 16 + 32 + 192);
 const _: () = assert!(size_of::<EscLinkStats>() == 3 * 8 + 8 * 4);
-const _: () = assert!(size_of::<EscFeedback>() == 24 + 16 + 32 + 8 + 5 * 16 + 56);
+const _: () = assert!(size_of::<EscFeedback>() == 24 + 16 + 32 + 8 + 9 * 16 + 56);
 
 #[cfg(test)]
 mod tests {

@@ -12,7 +12,7 @@ use std::path::PathBuf;
 use std::time::Duration;
 
 use esc_bridge::calibration::{Calibration, CalibrationError};
-use esc_bridge::setup::CanSetup;
+use esc_bridge::setup::{CanSetup, EscCommandKind};
 use rig_ipc::handover::RunPlan;
 use rig_ipc::ipc;
 use rig_msgs::{RunMode, config_hash};
@@ -167,6 +167,26 @@ pub struct CanArgs {
     /// right for the emulator's default motor only.
     #[arg(long, value_name = "FILE", requires = "can")]
     pub esc_calibration: Option<PathBuf>,
+    /// What the bridge sends: `raw` (RawCommand, throttle: every DroneCAN
+    /// ESC) or `rpm` (RPMCommand, a speed set-point: ESCs configured for
+    /// closed-loop speed control, which need no calibration).
+    #[arg(
+        long,
+        value_enum,
+        default_value = "raw",
+        requires = "can",
+        conflicts_with = "esc_calibration"
+    )]
+    pub esc_command: EscCommandArg,
+}
+
+/// `--esc-command`.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum)]
+pub enum EscCommandArg {
+    /// RawCommand.
+    Raw,
+    /// RPMCommand.
+    Rpm,
 }
 
 /// A throttle limit given in `unit` (a percentage), checked as the limits
@@ -233,6 +253,10 @@ impl CanArgs {
                     .unwrap_or_else(|| esc_bridge::bus_node::default_allocation_table(&interface))
             }),
             throttle_curves,
+            esc_command: match self.esc_command {
+                EscCommandArg::Raw => EscCommandKind::Raw,
+                EscCommandArg::Rpm => EscCommandKind::Rpm,
+            },
             interface,
         }))
     }
@@ -471,6 +495,7 @@ mod tests {
             no_allocator: false,
             allocation_table: Some(PathBuf::from("/tmp/allocation.txt")),
             esc_calibration: None,
+            esc_command: EscCommandArg::Rpm,
         };
         round_trip(
             &run,

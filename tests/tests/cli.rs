@@ -631,3 +631,24 @@ fn issue_15_a_missing_or_unreadable_calibration_is_refused_before_the_run() {
     );
     let _ = std::fs::remove_dir_all(dir);
 }
+
+#[test]
+fn issue_15_rpm_command_refuses_a_calibration() {
+    let scenario = scenario_path("hover-pulse");
+    let output = rig(&[
+        "run",
+        scenario.to_str().unwrap(),
+        "--can",
+        "vcan0",
+        "--esc-command",
+        "rpm",
+        "--esc-calibration",
+        "cal.toml",
+    ]);
+    let stderr = String::from_utf8_lossy(&output.stderr);
+    assert_eq!(output.status.code(), Some(2), "{stderr}");
+    assert!(
+        stderr.contains("--esc-command <ESC_COMMAND>") && stderr.contains("--esc-calibration"),
+        "{stderr}"
+    );
+}

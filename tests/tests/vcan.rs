@@ -16,8 +16,9 @@ use std::process::{Child, Command, Output, Stdio};
 use std::time::{Duration, Instant};
 
 use esc_bridge::dronecan::{
-    ArmingStatus, CanFrame, CanId, EscStatus, GetNodeInfoRequest, Message, NodeId, NodeStatus,
-    Priority, RawCommand, Receiver, SafetyState, ServicePayload, Transmitter, parse_candump_line,
+    ArmingStatus, CanFrame, CanId, EscStatus, EscStatusExtended, GetNodeInfoRequest, Message,
+    NodeId, NodeStatus, Priority, RawCommand, Receiver, RpmCommand, SafetyState, ServicePayload,
+    Transmitter, parse_candump_line,
 };
 use esc_bridge::link::{CanBus, Received};
 use esc_bridge::socketcan_bus::SocketCanBus;
@@ -260,6 +261,10 @@ struct BusCensus {
     /// time stamp of each transfer's last frame.
     commands: Vec<(f64, stop::Sent)>,
     status: usize,
+    /// esc.StatusExtended transfers.
+    extended: usize,
+    /// RPMCommand set-points, in bus order.
+    rpm_commands: Vec<Vec<i32>>,
     node_status: usize,
     safety: usize,
     arming: usize,
@@ -270,6 +275,11 @@ fn census(log: &Log) -> BusCensus {
         Receiver::new(&[
             (RawCommand::DATA_TYPE_ID, RawCommand::SIGNATURE),
             (EscStatus::DATA_TYPE_ID, EscStatus::SIGNATURE),
+            (
+                EscStatusExtended::DATA_TYPE_ID,
+                EscStatusExtended::SIGNATURE,
+            ),
+            (RpmCommand::DATA_TYPE_ID, RpmCommand::SIGNATURE),
             (NodeStatus::DATA_TYPE_ID, NodeStatus::SIGNATURE),
             (SafetyState::DATA_TYPE_ID, SafetyState::SIGNATURE),
             (ArmingStatus::DATA_TYPE_ID, ArmingStatus::SIGNATURE),
@@ -315,6 +325,17 @@ fn census(log: &Log) -> BusCensus {
             Some(EscStatus::DATA_TYPE_ID) => {
                 EscStatus::decode(payload).unwrap();
                 census.status += 1;
+            }
+            Some(EscStatusExtended::DATA_TYPE_ID) => {
+                EscStatusExtended::decode(payload).unwrap();
+                census.extended += 1;
+            }
+            Some(RpmCommand::DATA_TYPE_ID) => {
+                let slots = RpmCommand::decode(payload).unwrap().rpm().to_vec();
+                census
+                    .commands
+                    .push((time_s, stop::Sent::Rpm(slots.clone())));
+                census.rpm_commands.push(slots);
             }
             Some(NodeStatus::DATA_TYPE_ID) => {
                 NodeStatus::decode(payload).unwrap();
@@ -675,6 +696,96 @@ fn realtime_flies(name: &str) {
 #[test]
 fn issue_4_vcan_realtime_hover_pulse_flies_through_can() {
     realtime_flies("hover-pulse");
+}
+
+#[test]
+fn issue_15_vcan_rpm_command_flies_and_status_extended_reaches_the_bridge() {
+    let _serial = serial();
+    require_bus();
+    let rig_id = unique_rig_id("vcan_rpm");
+    let dir = scratch_dir("vcan-rpm");
+    let scenario = scenario_path("hover-pulse");
+    sim_telemetry(&scenario, &dir.join("sim"), &["--duration-s", "6"]);
+    let out = dir.join("can");
+    let period_us = VM_PERIOD_US.to_string();
+    let log = dir.join("bridge-can.log");
+    let output = run_can(
+        &scenario,
+        &out,
+        &rig_id,
+        &[
+            "--esc-command",
+            "rpm",
+            "--mode",
+            "realtime",
+            "--period-us",
+            &period_us,
+            "--duration-s",
+            "6",
+            "--peer-timeout-ms",
+            "5000",
+            "--esc-offline-ms",
+            "5000",
+            "--spin-us",
+            "0",
+            "--can-log",
+            log.to_str().unwrap(),
+        ],
+    );
+    assert_success(&output, "rig run --can --esc-command rpm");
+    let metrics = |dir: &Path| -> serde_json::Value {
+        serde_json::from_str(&std::fs::read_to_string(dir.join("metrics.json")).unwrap()).unwrap()
+    };
+    let (realtime, reference) = (metrics(&out), metrics(&dir.join("sim")));
+    assert!(realtime["touchdown"].is_null(), "{}", realtime["touchdown"]);
+    // The limits of the RawCommand flight above: the emulated ESCs follow
+    // the set-point in closed loop, as the simulated bank does.
+    for axis in ["x", "y", "z"] {
+        let got = realtime[axis]["rmse_m"].as_f64().unwrap();
+        let lockstep = reference[axis]["rmse_m"].as_f64().unwrap();
+        eprintln!("rpm: {axis} RMSE {got:.4} m, in-process {lockstep:.4} m");
+        assert!((got - lockstep).abs() < 0.2, "{axis}: {got} vs {lockstep}");
+    }
+    let logged = read_log(&log);
+    let sent = census(&logged.sent_by(BRIDGE_NODE_ID));
+    // Only RPMCommand, at hover about 6752 rpm (707 rad/s), the stop too.
+    assert!(
+        sent.raw_commands.is_empty(),
+        "{} RawCommands",
+        sent.raw_commands.len()
+    );
+    assert!(
+        sent.rpm_commands.len() > 1000,
+        "{}",
+        sent.rpm_commands.len()
+    );
+    let hover_rpm = sent
+        .rpm_commands
+        .iter()
+        .filter(|slots| slots.len() == 4 && slots.iter().all(|rpm| (6000..7500).contains(rpm)));
+    assert!(hover_rpm.count() > 500);
+    stop::assert_full_stop(&stop::stop_seen(&sent, None), "the rpm run's end");
+    // The ESCs' StatusExtended (one frame) came after every 5th Status
+    // (three frames), as the bridge received them.
+    let frames_of = |data_type: u16| {
+        logged
+            .frames
+            .iter()
+            .filter(|frame| {
+                matches!(CanId::from_raw(frame.id()),
+                    Ok(CanId::Message { data_type_id, .. }) if data_type_id == data_type)
+            })
+            .count()
+    };
+    let (extended, status) = (
+        frames_of(EscStatusExtended::DATA_TYPE_ID),
+        frames_of(EscStatus::DATA_TYPE_ID) / 3,
+    );
+    assert!(
+        extended > 0 && extended.abs_diff(status / 5) <= 8,
+        "{extended} StatusExtended for {status} Status"
+    );
+    let _ = std::fs::remove_dir_all(dir);
 }
 
 #[test]

@@ -27,11 +27,12 @@
 use rig_msgs::{EscFeedback, EscLinkStats, MOTOR_COUNT, MotorCommand, Stamp};
 
 use crate::dronecan::{
-    Allocation, ArmingStatus, CanFrame, CanId, EscStatus, Message, NodeHealth, NodeId, NodeMode,
-    NodeStatus, Priority, RawCommand, Receiver, RxError, SafetyState, Transmitter,
+    Allocation, ArmingStatus, CanFrame, CanId, EscStatus, EscStatusExtended, Message, NodeHealth,
+    NodeId, NodeMode, NodeStatus, Priority, RawCommand, Receiver, RpmCommand, RxError, SafetyState,
+    Transmitter,
 };
 use crate::link::{ForeignFrame, Received};
-use crate::sim::rpm_to_speed;
+use crate::sim::{RAW_COMMAND_MAX, rpm_to_speed, speed_to_rpm};
 
 mod bus_errors;
 mod error;
@@ -48,7 +49,7 @@ pub use limits::{
     DEFAULT_THROTTLE_CAP, DEFAULT_THROTTLE_SLEW_PER_S, Limiter, MAX_THROTTLE_SLEW_PER_S,
     ThrottleLimits, ThrottleLimitsError,
 };
-pub use scaling::CommandScaling;
+pub use scaling::{CommandScaling, EscCommand};
 pub use spool_up::{
     SPOOL_UP_RAMP_US, SPOOL_UP_TOLERANCE, SPOOL_UP_US, ShortMotor, SpoolUpError, SpoolUpPlan,
 };
@@ -72,6 +73,9 @@ pub struct BridgeConfig {
     /// How speed set-points become RawCommand values: linear (the
     /// simulated bank's model) or through each ESC's calibrated curve.
     pub scaling: CommandScaling,
+    /// What goes on the bus: RawCommand, or RPMCommand for ESCs in
+    /// closed-loop speed control.
+    pub command: EscCommand,
     /// Rotor speed assumed until an ESC's first Status arrives, rad/s (the
     /// scenario's initial rotor speed).
     pub initial_speed_rad_s: f64,
@@ -104,6 +108,8 @@ pub const ARMING_PERIOD_TICKS: u64 = 100;
 #[derive(Clone, Copy, Debug, Default)]
 struct EscTrack {
     status: Option<EscStatus>,
+    /// The latest esc.StatusExtended, where the ESC sends it.
+    extended: Option<EscStatusExtended>,
     /// Tick at which the latest Status arrived.
     received_tick: u64,
     /// A Status arrived since the last command was sent.
@@ -198,6 +204,10 @@ impl CanEscBridge {
             transmitter: Transmitter::new(config.node_id),
             receiver: Receiver::new(&[
                 (EscStatus::DATA_TYPE_ID, EscStatus::SIGNATURE),
+                (
+                    EscStatusExtended::DATA_TYPE_ID,
+                    EscStatusExtended::SIGNATURE,
+                ),
                 (NodeStatus::DATA_TYPE_ID, NodeStatus::SIGNATURE),
                 (Allocation::DATA_TYPE_ID, Allocation::SIGNATURE),
             ]),
@@ -224,13 +234,34 @@ impl CanEscBridge {
         &self.stats
     }
 
-    fn raw_command(&self, raw: &[i16; MOTOR_COUNT]) -> Result<RawCommand, BridgeError> {
-        let mut slots = [0i16; (MAX_ESC_INDEX + 1) as usize];
-        for (motor, value) in raw.iter().enumerate() {
-            slots[usize::from(self.config.esc_map.esc_index(motor))] = *value;
+    /// The tick's command to the ESCs from each motor's limited throttle
+    /// (RawCommand units): RawCommand as it is, or RPMCommand at the speed
+    /// that throttle stands for on the linear scale, in whole rpm.
+    fn push_command(
+        &mut self,
+        batch: &mut FrameBatch,
+        raw: &[i16; MOTOR_COUNT],
+    ) -> Result<(), BridgeError> {
+        let len = self.config.esc_map.command_len();
+        match self.config.command {
+            EscCommand::Raw => {
+                let mut slots = [0i16; (MAX_ESC_INDEX + 1) as usize];
+                for (motor, value) in raw.iter().enumerate() {
+                    slots[usize::from(self.config.esc_map.esc_index(motor))] = *value;
+                }
+                let message = RawCommand::new(&slots[..len]).map_err(encode_error("RawCommand"))?;
+                self.push(batch, &message, COMMAND_PRIORITY, "RawCommand")
+            }
+            EscCommand::Rpm { max_speed_rad_s } => {
+                let mut slots = [0i32; (MAX_ESC_INDEX + 1) as usize];
+                for (motor, value) in raw.iter().enumerate() {
+                    let speed = f64::from(*value) / f64::from(RAW_COMMAND_MAX) * max_speed_rad_s;
+                    slots[usize::from(self.config.esc_map.esc_index(motor))] = speed_to_rpm(speed);
+                }
+                let message = RpmCommand::new(&slots[..len]).map_err(encode_error("RPMCommand"))?;
+                self.push(batch, &message, COMMAND_PRIORITY, "RPMCommand")
+            }
         }
-        RawCommand::new(&slots[..self.config.esc_map.command_len()])
-            .map_err(encode_error("RawCommand"))
     }
 
     fn push<M: Message>(
@@ -303,8 +334,7 @@ impl CanEscBridge {
                     .raw(motor, command.rotor_speed_cmd_rad_s[motor]),
             );
         }
-        let message = self.raw_command(&raw)?;
-        self.push(&mut batch, &message, COMMAND_PRIORITY, "RawCommand")?;
+        self.push_command(&mut batch, &raw)?;
         if tick.is_multiple_of(NODE_STATUS_PERIOD_TICKS) {
             let status = NodeStatus {
                 uptime_s: (tick / NODE_STATUS_PERIOD_TICKS) as u32,
@@ -332,8 +362,7 @@ impl CanEscBridge {
         let mut batch = FrameBatch::default();
         match self.stop.step(now_us) {
             StopStep::Zero { next_us } => {
-                let message = self.raw_command(&[0; MOTOR_COUNT])?;
-                self.push(&mut batch, &message, COMMAND_PRIORITY, "RawCommand")?;
+                self.push_command(&mut batch, &[0; MOTOR_COUNT])?;
                 self.last_raw = [0; MOTOR_COUNT];
                 for limiter in &mut self.limiters {
                     limiter.apply(0);
@@ -426,11 +455,10 @@ impl CanEscBridge {
                 Ok(status) => match self.config.esc_map.motor_of(status.esc_index) {
                     Some(motor) => {
                         self.stats.status_received += 1;
-                        self.escs[motor] = EscTrack {
-                            status: Some(status),
-                            received_tick: tick,
-                            fresh: true,
-                        };
+                        let esc = &mut self.escs[motor];
+                        esc.status = Some(status);
+                        esc.received_tick = tick;
+                        esc.fresh = true;
                     }
                     None => {
                         self.stats.unexpected_frames =
@@ -441,6 +469,20 @@ impl CanEscBridge {
                     self.stats.malformed_frames = self.stats.malformed_frames.saturating_add(1);
                 }
             },
+            Some(EscStatusExtended::DATA_TYPE_ID) => {
+                match EscStatusExtended::decode(transfer.payload()) {
+                    Ok(extended) => match self.config.esc_map.motor_of(extended.esc_index) {
+                        Some(motor) => self.escs[motor].extended = Some(extended),
+                        None => {
+                            self.stats.unexpected_frames =
+                                self.stats.unexpected_frames.saturating_add(1);
+                        }
+                    },
+                    Err(_) => {
+                        self.stats.malformed_frames = self.stats.malformed_frames.saturating_add(1);
+                    }
+                }
+            }
             Some(NodeStatus::DATA_TYPE_ID) => {
                 if NodeStatus::decode(transfer.payload()).is_err() {
                     self.stats.malformed_frames = self.stats.malformed_frames.saturating_add(1);
@@ -550,6 +592,20 @@ impl CanEscBridge {
                     feedback.voltage_v[motor] = f32::NAN;
                     feedback.current_a[motor] = f32::NAN;
                     feedback.temperature_k[motor] = f32::NAN;
+                }
+            }
+            match &esc.extended {
+                Some(extended) => {
+                    feedback.esc_input_pct[motor] = f32::from(extended.input_pct);
+                    feedback.esc_output_pct[motor] = f32::from(extended.output_pct);
+                    feedback.motor_temperature_k[motor] =
+                        f32::from(extended.motor_temperature_deg_c) + 273.15;
+                    feedback.esc_status_flags[motor] = extended.status_flags;
+                }
+                None => {
+                    feedback.esc_input_pct[motor] = f32::NAN;
+                    feedback.esc_output_pct[motor] = f32::NAN;
+                    feedback.motor_temperature_k[motor] = f32::NAN;
                 }
             }
         }

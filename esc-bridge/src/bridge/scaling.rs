@@ -12,6 +12,21 @@ use rig_msgs::MOTOR_COUNT;
 use crate::calibration::ThrottleCurve;
 use crate::sim::{RAW_COMMAND_MAX, speed_to_raw};
 
+/// What the bridge sends the ESCs each tick.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub enum EscCommand {
+    /// `esc.RawCommand`: throttle, the way every DroneCAN ESC listens.
+    Raw,
+    /// `esc.RPMCommand`: a speed set-point in whole rpm, for ESCs configured
+    /// for closed-loop speed control. The limited throttle t (0..=1) is
+    /// sent as t·`max_speed_rad_s`, so the cap and slew limit keep their
+    /// meaning as fractions of full speed.
+    Rpm {
+        /// The speed full throttle stands for, rad/s.
+        max_speed_rad_s: f64,
+    },
+}
+
 /// How set-points become RawCommand values.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub enum CommandScaling {

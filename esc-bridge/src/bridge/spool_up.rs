@@ -13,7 +13,7 @@
 
 use rig_msgs::MOTOR_COUNT;
 
-use super::{BridgeError, COMMAND_PRIORITY, CanEscBridge, FrameBatch};
+use super::{BridgeError, CanEscBridge, FrameBatch};
 use crate::sim::rpm_to_speed;
 
 /// Ramp from zero to the initial throttle, µs of simulated time (ArduPilot's
@@ -123,8 +123,7 @@ impl CanEscBridge {
                 .min(self.limiters[motor].cap_raw());
             *slot = (f64::from(initial) * fraction).round() as i16;
         }
-        let message = self.raw_command(&raw)?;
-        self.push(&mut batch, &message, COMMAND_PRIORITY, "RawCommand")?;
+        self.push_command(&mut batch, &raw)?;
         self.last_raw = raw;
         Ok(batch)
     }

@@ -219,6 +219,144 @@ impl Message for EscStatus {
     }
 }
 
+/// `uavcan.equipment.esc.StatusExtended` (1036): one ESC's extra
+/// telemetry, sent at a lower rate than [`EscStatus`]. 56 bits, one frame.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct EscStatusExtended {
+    /// uint7, the command the ESC received, % (0..=100).
+    pub input_pct: u8,
+    /// uint7, the output it applies to the motor, % (0..=100).
+    pub output_pct: u8,
+    /// int9, motor temperature, °C (−256..=255).
+    pub motor_temperature_deg_c: i16,
+    /// uint9, the angle sensor's reading, degrees (0..=360; it falls while
+    /// the motor turns in reverse).
+    pub motor_angle_deg: u16,
+    /// uint19, manufacturer-specific status flags.
+    pub status_flags: u32,
+    /// uint5, the reporting ESC's index.
+    pub esc_index: u8,
+}
+
+impl Message for EscStatusExtended {
+    const DATA_TYPE_ID: u16 = 1036;
+    const SIGNATURE: u64 = 0x02DC_203C_5096_0EDC;
+    /// 56 bits.
+    const MAX_PAYLOAD_BYTES: usize = 7;
+
+    fn encode(&self, out: &mut [u8]) -> Result<usize, EncodeError> {
+        let mut writer = BitWriter::new(out);
+        writer.write_unsigned_saturated(u64::from(self.input_pct), 7)?;
+        writer.write_unsigned_saturated(u64::from(self.output_pct), 7)?;
+        writer.write_signed_saturated(i64::from(self.motor_temperature_deg_c), 9)?;
+        writer.write_unsigned_saturated(u64::from(self.motor_angle_deg), 9)?;
+        writer.write_unsigned_saturated(u64::from(self.status_flags), 19)?;
+        writer.write_unsigned_saturated(u64::from(self.esc_index), 5)?;
+        Ok(writer.finish())
+    }
+
+    fn decode(payload: &[u8]) -> Result<Self, DecodeError> {
+        expect_exact_length(payload, Self::MAX_PAYLOAD_BYTES)?;
+        let mut reader = BitReader::new(payload);
+        // Each read is narrower than its target type, so the casts are exact.
+        Ok(Self {
+            input_pct: reader.read_unsigned(7)? as u8,
+            output_pct: reader.read_unsigned(7)? as u8,
+            motor_temperature_deg_c: reader.read_signed(9)? as i16,
+            motor_angle_deg: reader.read_unsigned(9)? as u16,
+            status_flags: reader.read_unsigned(19)? as u32,
+            esc_index: reader.read_unsigned(5)? as u8,
+        })
+    }
+}
+
+/// `uavcan.equipment.esc.RPMCommand` (1031): `int18[<=20] rpm`, a speed
+/// set-point per ESC index for ESCs in closed-loop speed control. Like
+/// [`RawCommand`], the array is the last field: no length prefix.
+#[derive(Clone, Copy, Default)]
+pub struct RpmCommand {
+    rpm: [i32; RawCommand::MAX_COMMANDS],
+    len: u8,
+}
+
+impl RpmCommand {
+    const RPM_BITS: u8 = 18;
+
+    /// Up to 20 set-points, rpm, stored as given; values outside int18 are
+    /// saturated when encoded.
+    pub fn new(rpm: &[i32]) -> Result<Self, EncodeError> {
+        let mut stored = [0i32; RawCommand::MAX_COMMANDS];
+        let destination = stored
+            .get_mut(..rpm.len())
+            .ok_or(EncodeError::ArrayTooLong {
+                len: rpm.len(),
+                capacity: RawCommand::MAX_COMMANDS,
+            })?;
+        destination.copy_from_slice(rpm);
+        Ok(Self {
+            rpm: stored,
+            len: rpm.len() as u8,
+        })
+    }
+
+    /// The set-points, slot i for ESC index i.
+    pub fn rpm(&self) -> &[i32] {
+        self.rpm.get(..usize::from(self.len)).unwrap_or(&[])
+    }
+}
+
+impl fmt::Debug for RpmCommand {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        f.debug_tuple("RpmCommand").field(&self.rpm()).finish()
+    }
+}
+
+impl PartialEq for RpmCommand {
+    fn eq(&self, other: &Self) -> bool {
+        self.rpm() == other.rpm()
+    }
+}
+
+impl Message for RpmCommand {
+    const DATA_TYPE_ID: u16 = 1031;
+    const SIGNATURE: u64 = 0xCE0F_9F62_1CF7_E70B;
+    const MAX_PAYLOAD_BYTES: usize =
+        (RawCommand::MAX_COMMANDS * Self::RPM_BITS as usize).div_ceil(8);
+
+    fn encode(&self, out: &mut [u8]) -> Result<usize, EncodeError> {
+        let mut writer = BitWriter::new(out);
+        for rpm in self.rpm() {
+            writer.write_signed_saturated(i64::from(*rpm), Self::RPM_BITS)?;
+        }
+        Ok(writer.finish())
+    }
+
+    fn decode(payload: &[u8]) -> Result<Self, DecodeError> {
+        // Tail array: as many whole int18 as the payload holds (the
+        // padding of the last byte is < 8 bits).
+        let count = payload.len() * 8 / usize::from(Self::RPM_BITS);
+        if count > RawCommand::MAX_COMMANDS {
+            return Err(DecodeError::ArrayTooLong {
+                len: count,
+                capacity: RawCommand::MAX_COMMANDS,
+            });
+        }
+        // A length no set-point count produces means a truncated or
+        // foreign payload.
+        expect_exact_length(payload, (count * usize::from(Self::RPM_BITS)).div_ceil(8))?;
+        let mut reader = BitReader::new(payload);
+        let mut rpm = [0i32; RawCommand::MAX_COMMANDS];
+        for slot in rpm.iter_mut().take(count) {
+            // An int18 always fits an i32.
+            *slot = reader.read_signed(Self::RPM_BITS)? as i32;
+        }
+        Ok(Self {
+            rpm,
+            len: count as u8,
+        })
+    }
+}
+
 /// `uavcan.protocol.NodeStatus` health (uint2; every value is defined).
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
 pub enum NodeHealth {
@@ -436,13 +574,15 @@ impl Message for ArmingStatus {
 /// The data types of this module by data type ID, with the short names
 /// tools print for them: the workspace's one DroneCAN data type ID table,
 /// built from each type's [`Message::DATA_TYPE_ID`].
-const DATA_TYPE_NAMES: [(u16, &str); 6] = [
+const DATA_TYPE_NAMES: [(u16, &str); 8] = [
     (
         super::protocol::Allocation::DATA_TYPE_ID,
         "dynamic_node_id.Allocation",
     ),
     (RawCommand::DATA_TYPE_ID, "esc.RawCommand"),
     (EscStatus::DATA_TYPE_ID, "esc.Status"),
+    (EscStatusExtended::DATA_TYPE_ID, "esc.StatusExtended"),
+    (RpmCommand::DATA_TYPE_ID, "esc.RPMCommand"),
     (NodeStatus::DATA_TYPE_ID, "NodeStatus"),
     (ArmingStatus::DATA_TYPE_ID, "safety.ArmingStatus"),
     (SafetyState::DATA_TYPE_ID, "ardupilot SafetyState"),
@@ -747,6 +887,20 @@ mod tests {
                 status: rng.next_u64() as u8,
             };
             assert_eq!(ArmingStatus::decode(&encode(&arming)), Ok(arming));
+            let extended = EscStatusExtended {
+                input_pct: rng.below(128) as u8,
+                output_pct: rng.below(128) as u8,
+                motor_temperature_deg_c: rng.below(512) as i16 - 256,
+                motor_angle_deg: rng.below(512) as u16,
+                status_flags: rng.below(1 << 19) as u32,
+                esc_index: rng.below(32) as u8,
+            };
+            assert_eq!(EscStatusExtended::decode(&encode(&extended)), Ok(extended));
+            let rpm: Vec<i32> = (0..1 + rng.below(20))
+                .map(|_| rng.below(1 << 18) as i32 - (1 << 17))
+                .collect();
+            let rpm = RpmCommand::new(&rpm).unwrap();
+            assert_eq!(RpmCommand::decode(&encode(&rpm)), Ok(rpm));
         }
     }
 
@@ -757,6 +911,8 @@ mod tests {
         assert_eq!(data_type_name(341), Some("NodeStatus"));
         assert_eq!(data_type_name(1100), Some("safety.ArmingStatus"));
         assert_eq!(data_type_name(20000), Some("ardupilot SafetyState"));
-        assert_eq!(data_type_name(1031), None);
+        assert_eq!(data_type_name(1031), Some("esc.RPMCommand"));
+        assert_eq!(data_type_name(1036), Some("esc.StatusExtended"));
+        assert_eq!(data_type_name(1035), None);
     }
 }

@@ -55,8 +55,8 @@ pub use frame::{
 };
 pub use ids::{CanId, NodeId, Port, Priority, TailByte, TransferId, TransferKind};
 pub use messages::{
-    ArmingStatus, EscStatus, Message, NodeHealth, NodeMode, NodeStatus, RawCommand, SafetyState,
-    ServicePayload, data_type_name,
+    ArmingStatus, EscStatus, EscStatusExtended, Message, NodeHealth, NodeMode, NodeStatus,
+    RawCommand, RpmCommand, SafetyState, ServicePayload, data_type_name,
 };
 pub use param::{
     ExecuteOpcodeRequest, ExecuteOpcodeResponse, GetSetRequest, GetSetResponse, NumericValue,

@@ -11,10 +11,14 @@
 //!   `ardupilot.indication.SafetyState` = SAFETY_OFF and
 //!   `uavcan.equipment.safety.ArmingStatus` = FULLY_ARMED (when
 //!   `require_arming`);
-//! - it holds the last RawCommand for `command_timeout_ticks` (AP_Periph's
+//! - it follows RawCommand, or RPMCommand as a closed-loop speed
+//!   set-point (whichever came last);
+//! - it holds the last command for `command_timeout_ticks` (AP_Periph's
 //!   `ESC_CMD_TIMO`, 200 ms by default), then zeroes its output;
-//! - it reports `esc.Status` every `status_period_ticks` and `NodeStatus`
-//!   at 1 Hz.
+//! - it reports `esc.Status` every `status_period_ticks` (in realtime
+//!   every [`EXTENDED_EVERY`]th followed by `esc.StatusExtended`: the
+//!   command it received and the output it applies, its rotor angle, its
+//!   timeout and arming state as flags) and `NodeStatus` at 1 Hz.
 //!
 //! Two ways to drive it:
 //! - [`EscEmulator::answer_command`] (lockstep): each RawCommand advances
@@ -34,11 +38,14 @@ pub use node::{EMULATED_NODE_NAME, SavedParams, emulated_unique_id};
 pub use state::{EmulatorState, SavedEsc, StateError};
 
 use crate::dronecan::{
-    Allocation, ArmingStatus, CanFrame, CanId, EscStatus, Message, NodeHealth, NodeId, NodeMode,
-    NodeStatus, Priority, RawCommand, Receiver, SafetyState, UniqueId,
+    Allocation, ArmingStatus, CanFrame, CanId, EscStatus, EscStatusExtended, Message, NodeHealth,
+    NodeId, NodeMode, NodeStatus, Priority, RawCommand, Receiver, RpmCommand, SafetyState,
+    UniqueId,
 };
 use crate::link::Received;
-use crate::sim::{Motor, MotorParams, MotorResponse, RAW_COMMAND_MAX, speed_to_rpm};
+use crate::sim::{
+    Motor, MotorParams, MotorResponse, RAW_COMMAND_MAX, rpm_to_speed, speed_to_raw, speed_to_rpm,
+};
 use node::EmulatedNode;
 
 /// Priority of esc.Status (VESC's CANARD_TRANSFER_PRIORITY_LOW).
@@ -72,6 +79,9 @@ pub struct EmulatorConfig {
     pub status_period_ticks: u64,
     /// Supply voltage reported in esc.Status, V.
     pub supply_voltage_v: f32,
+    /// Motor temperature reported in esc.StatusExtended, °C (the emulator
+    /// has no thermal model).
+    pub motor_temperature_deg_c: i16,
     /// Stay at zero output until SafetyState and ArmingStatus allow it.
     pub require_arming: bool,
     /// The ESCs have no node ID and ask for one (AP_Periph's `CAN_NODE` =
@@ -115,7 +125,24 @@ struct EmulatedEsc {
     raw: i16,
     /// Command timeouts so far (reported as esc.Status.error_count).
     timeouts: u32,
+    /// Rotor angle, degrees in [0, 360) (esc.StatusExtended.motor_angle).
+    angle_deg: f64,
+    /// esc.Status reports sent in realtime (every
+    /// [`EXTENDED_EVERY`]th is followed by StatusExtended).
+    reports: u64,
 }
+
+/// esc.StatusExtended goes out after every this many esc.Status of an ESC
+/// in realtime (10 Hz at the default 50 Hz), as "at a lower rate" as the
+/// DSDL asks.
+pub const EXTENDED_EVERY: u64 = 5;
+/// esc.StatusExtended.status_flags bit: the last command timed out, the
+/// output is held at zero (the emulator's own flags; the DSDL leaves them
+/// to the manufacturer).
+pub const FLAG_COMMAND_TIMEOUT: u32 = 1 << 0;
+/// esc.StatusExtended.status_flags bit: not armed (SafetyState or
+/// ArmingStatus withholds the output).
+pub const FLAG_DISARMED: u32 = 1 << 1;
 
 /// Counters of what the emulator saw.
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
@@ -142,6 +169,10 @@ pub struct EscEmulator {
     command: [i16; 20],
     command_len: usize,
     command_tick: Option<u64>,
+    /// The latest command was an RPMCommand: `rpm` holds its set-points
+    /// (`command_len` of them) and the motors follow them in closed loop.
+    rpm_mode: bool,
+    rpm: [i32; 20],
     timed_out: bool,
     safety_off: bool,
     armed: bool,
@@ -220,12 +251,15 @@ impl EscEmulator {
                 motor,
                 raw: 0,
                 timeouts: 0,
+                angle_deg: 0.0,
+                reports: 0,
             });
         }
         Ok(Self {
             escs,
             receiver: Receiver::new(&[
                 (RawCommand::DATA_TYPE_ID, RawCommand::SIGNATURE),
+                (RpmCommand::DATA_TYPE_ID, RpmCommand::SIGNATURE),
                 (SafetyState::DATA_TYPE_ID, SafetyState::SIGNATURE),
                 (ArmingStatus::DATA_TYPE_ID, ArmingStatus::SIGNATURE),
                 (NodeStatus::DATA_TYPE_ID, NodeStatus::SIGNATURE),
@@ -234,6 +268,8 @@ impl EscEmulator {
             command: [0; 20],
             command_len: 0,
             command_tick: None,
+            rpm_mode: false,
+            rpm: [0; 20],
             timed_out: false,
             safety_off: false,
             armed: false,
@@ -280,6 +316,23 @@ impl EscEmulator {
                     let slots = command.commands();
                     self.command_len = slots.len().min(self.command.len());
                     self.command[..self.command_len].copy_from_slice(&slots[..self.command_len]);
+                    self.rpm_mode = false;
+                    self.command_tick = Some(tick);
+                    self.timed_out = false;
+                    self.stats.commands += 1;
+                    Event::Command
+                }
+                Err(_) => {
+                    self.stats.rejected_frames += 1;
+                    Event::Rejected
+                }
+            },
+            Some(RpmCommand::DATA_TYPE_ID) => match RpmCommand::decode(payload) {
+                Ok(command) => {
+                    let slots = command.rpm();
+                    self.command_len = slots.len().min(self.rpm.len());
+                    self.rpm[..self.command_len].copy_from_slice(&slots[..self.command_len]);
+                    self.rpm_mode = true;
                     self.command_tick = Some(tick);
                     self.timed_out = false;
                     self.stats.commands += 1;
@@ -348,12 +401,40 @@ impl EscEmulator {
         }
     }
 
+    /// Closed loop (RPMCommand): the speed an ESC regulates to, after the
+    /// same gate and timeout as a RawCommand; reverse is not supported and
+    /// stops the motor, and the set-point is clamped to the top speed.
+    fn effective_speed_rad_s(&self, esc: &EmulatedEsc) -> f64 {
+        if self.timed_out || !self.is_armed() || esc.node.node_id().is_none() {
+            return 0.0;
+        }
+        let slot = usize::from(esc.node.esc_index());
+        let rpm = if slot < self.command_len {
+            self.rpm[slot].max(0)
+        } else {
+            0
+        };
+        rpm_to_speed(rpm).min(self.config.motor.max_speed_rad_s)
+    }
+
     fn advance_motors(&mut self) {
         for position in 0..self.escs.len() {
+            if self.rpm_mode {
+                let target = self.effective_speed_rad_s(&self.escs[position]);
+                let esc = &mut self.escs[position];
+                // What the reports show as throttle: the set-point's share.
+                esc.raw = speed_to_raw(target, self.config.motor.max_speed_rad_s);
+                esc.mean_speed_rad_s = esc.motor.step_to(target);
+                let turned_deg = esc.mean_speed_rad_s.to_degrees() * self.config.dt_s;
+                esc.angle_deg = (esc.angle_deg + turned_deg).rem_euclid(360.0);
+                continue;
+            }
             let raw = self.effective_raw(&self.escs[position]);
             let esc = &mut self.escs[position];
             esc.raw = raw;
             esc.mean_speed_rad_s = esc.motor.step(raw);
+            let turned_deg = esc.mean_speed_rad_s.to_degrees() * self.config.dt_s;
+            esc.angle_deg = (esc.angle_deg + turned_deg).rem_euclid(360.0);
         }
         self.motor_ticks += 1;
     }
@@ -381,6 +462,55 @@ impl EscEmulator {
         // A node without an ID sends nothing but its allocation requests.
         if let Some(transmitter) = self.escs[position].node.transmitter() {
             for frame in transmitter.broadcast(&status, priority)?.as_slice() {
+                out(frame);
+            }
+        }
+        Ok(())
+    }
+
+    /// A percentage of full-scale RawCommand, rounded, 0..=100.
+    fn pct(raw: i16) -> u8 {
+        let raw = i32::from(raw.clamp(0, RAW_COMMAND_MAX));
+        ((raw * 100 + i32::from(RAW_COMMAND_MAX) / 2) / i32::from(RAW_COMMAND_MAX)) as u8
+    }
+
+    fn extended_of(&self, esc: &EmulatedEsc) -> EscStatusExtended {
+        let slot = usize::from(esc.node.esc_index());
+        let received = match (slot < self.command_len, self.rpm_mode) {
+            (false, _) => 0,
+            (true, false) => self.command[slot],
+            (true, true) => speed_to_raw(
+                rpm_to_speed(self.rpm[slot]),
+                self.config.motor.max_speed_rad_s,
+            ),
+        };
+        let mut status_flags = 0;
+        if self.timed_out {
+            status_flags |= FLAG_COMMAND_TIMEOUT;
+        }
+        if !self.is_armed() {
+            status_flags |= FLAG_DISARMED;
+        }
+        EscStatusExtended {
+            input_pct: Self::pct(received),
+            output_pct: Self::pct(esc.raw),
+            motor_temperature_deg_c: self.config.motor_temperature_deg_c,
+            // Whole degrees in [0, 360).
+            motor_angle_deg: (esc.angle_deg as u16).min(359),
+            status_flags,
+            esc_index: esc.node.esc_index(),
+        }
+    }
+
+    fn push_extended(
+        &mut self,
+        position: usize,
+        out: &mut impl FnMut(&CanFrame),
+    ) -> Result<(), crate::dronecan::EncodeError> {
+        let extended = self.extended_of(&self.escs[position]);
+        let priority = Priority::new(STATUS_PRIORITY)?;
+        if let Some(transmitter) = self.escs[position].node.transmitter() {
+            for frame in transmitter.broadcast(&extended, priority)?.as_slice() {
                 out(frame);
             }
         }
@@ -442,6 +572,10 @@ impl EscEmulator {
             let phase = position as u64 * period / count;
             if tick % period == phase {
                 self.push_status(position, out)?;
+                self.escs[position].reports += 1;
+                if self.escs[position].reports.is_multiple_of(EXTENDED_EVERY) {
+                    self.push_extended(position, out)?;
+                }
             }
         }
         if tick.is_multiple_of(NODE_STATUS_PERIOD_TICKS) {

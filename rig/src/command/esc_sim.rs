@@ -71,6 +71,10 @@ pub struct EscSimArgs {
     /// Supply voltage reported in esc.Status, V (0..=100).
     #[arg(long, default_value_t = defaults::SUPPLY_VOLTAGE_V)]
     supply_voltage_v: f32,
+    /// Motor temperature reported in esc.StatusExtended, °C (−40..=150; the
+    /// emulator has no thermal model).
+    #[arg(long, default_value_t = defaults::MOTOR_TEMPERATURE_DEG_C, value_parser = clap::value_parser!(i16).range(-40..=150))]
+    motor_temperature_c: i16,
     /// Run the motors without waiting for SafetyState/ArmingStatus.
     #[arg(long)]
     no_arming: bool,
@@ -140,6 +144,7 @@ pub fn execute(args: EscSimArgs) -> Result<(), Failure> {
         },
     };
     setup.supply_voltage_v = args.supply_voltage_v;
+    setup.motor_temperature_deg_c = args.motor_temperature_c;
     setup.require_arming = !args.no_arming;
     setup.duration_s = args.duration_s;
     setup.can_log = args.can_log;

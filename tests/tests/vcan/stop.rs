@@ -24,6 +24,7 @@ use crate::{
 #[derive(Clone, Debug, PartialEq)]
 pub(crate) enum Sent {
     Raw(Vec<i16>),
+    Rpm(Vec<i32>),
     Arming(u8),
     Safety(u8),
 }
@@ -51,7 +52,7 @@ pub(crate) fn stop_seen(census: &BusCensus, start: Option<usize>) -> StopSeen {
         .commands
         .iter()
         .enumerate()
-        .filter(|(_, (_, sent))| matches!(sent, Sent::Raw(_)))
+        .filter(|(_, (_, sent))| matches!(sent, Sent::Raw(_) | Sent::Rpm(_)))
         .map(|(position, _)| position)
         .collect();
     let first = match start {
@@ -62,9 +63,11 @@ pub(crate) fn stop_seen(census: &BusCensus, start: Option<usize>) -> StopSeen {
             )
         }),
         None => {
-            let last_moving = census.commands.iter().rposition(
-                |(_, sent)| matches!(sent, Sent::Raw(slots) if slots.iter().any(|slot| *slot != 0)),
-            );
+            let last_moving = census.commands.iter().rposition(|(_, sent)| match sent {
+                Sent::Raw(slots) => slots.iter().any(|slot| *slot != 0),
+                Sent::Rpm(slots) => slots.iter().any(|slot| *slot != 0),
+                _ => false,
+            });
             let after = last_moving.map_or(0, |position| position + 1);
             *raw_positions
                 .iter()
@@ -82,8 +85,13 @@ pub(crate) fn stop_seen(census: &BusCensus, start: Option<usize>) -> StopSeen {
     for (position, (time_s, sent)) in census.commands.iter().enumerate().skip(first) {
         let context = || format!("command {position} at {time_s:.4} s: {sent:?} ({seen:?})");
         match sent {
-            Sent::Raw(slots) => {
-                assert!(slots.iter().all(|slot| *slot == 0), "{}", context());
+            Sent::Raw(_) | Sent::Rpm(_) => {
+                let zero = match sent {
+                    Sent::Raw(slots) => slots.iter().all(|slot| *slot == 0),
+                    Sent::Rpm(slots) => slots.iter().all(|slot| *slot == 0),
+                    _ => false,
+                };
+                assert!(zero, "{}", context());
                 assert_eq!(seen.disarmed + seen.safety_on, 0, "{}", context());
                 seen.zeros += 1;
                 seen.zero_span_s = time_s - first_time_s;

@@ -16,7 +16,7 @@ use serde::Serialize;
 use crate::dronecan::protocol::{Allocation, GetNodeInfoResponse};
 use crate::dronecan::{
     EscStatus, GetNodeInfoRequest, Message, NodeHealth, NodeId, NodeMode, NodeStatus, Port,
-    RawCommand, ReceivedTransfer, ServicePayload, TransferId,
+    RawCommand, ReceivedTransfer, RpmCommand, ServicePayload, TransferId,
 };
 
 use super::table::{HexBytes, HexId};
@@ -108,7 +108,7 @@ pub struct NodeReport {
     pub uptime_s: u32,
     /// ESC indices it reports.
     pub escs: Vec<EscReport>,
-    /// RawCommand transfers it sent.
+    /// RawCommand and RPMCommand transfers it sent.
     pub raw_commands: u64,
 }
 
@@ -117,7 +117,8 @@ pub struct NodeReport {
 pub struct CensusReport {
     /// Every node heard, by node ID.
     pub nodes: Vec<NodeReport>,
-    /// Node IDs that sent RawCommand (their commands reach the ESCs).
+    /// Node IDs that sent RawCommand or RPMCommand (their commands reach
+    /// the ESCs).
     pub raw_command_senders: Vec<u8>,
     /// Node IDs that answered allocation requests (other allocators).
     pub allocators: Vec<u8>,
@@ -177,8 +178,9 @@ impl Census {
                     esc.last_rpm = status.rpm;
                 }
             }
-            (Port::Message(RawCommand::DATA_TYPE_ID), Some(node)) => {
-                // A sender is worth reporting even before its NodeStatus.
+            (Port::Message(RawCommand::DATA_TYPE_ID | RpmCommand::DATA_TYPE_ID), Some(node)) => {
+                // A sender is worth reporting even before its NodeStatus;
+                // RPMCommand reaches speed-controlled ESCs as surely.
                 let track = self
                     .nodes
                     .entry(node)
