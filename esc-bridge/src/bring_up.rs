@@ -14,6 +14,9 @@
 //! serves one at a time, and a node's first NodeStatus may come 1 s after
 //! its ID: four emulated ESCs pass after 5.1 s.
 //!
+//! Also the spool-up between the start and tick 0 ([`spool_up`]) and the
+//! stop sequence on every way out ([`stop_sequence`]).
+//!
 //! Generic over the bus and the clock, so the unit tests run it on the
 //! in-process loopback.
 
@@ -76,6 +79,57 @@ pub struct BringUp {
     pub notes: Vec<String>,
     /// Wall time listened, µs.
     pub listened_us: u64,
+}
+
+/// A motor's ESC index is on another ESC than the one calibrated for it.
+#[derive(Debug, thiserror::Error)]
+#[error(
+    "refusing to arm the ESCs: motor {motor}'s ESC index {esc_index} is on node {node} (unique ID {now}), but the calibration was measured on unique ID {then}: calibrate again (rig esc-calibrate), or give the calibrated ESC that index"
+)]
+pub struct CalibratedElsewhere {
+    /// The motor, 1-based.
+    pub motor: usize,
+    /// Its ESC index.
+    pub esc_index: u8,
+    /// The node reporting that index now.
+    pub node: u8,
+    /// That node's unique ID.
+    pub now: String,
+    /// The unique ID in the calibration.
+    pub then: String,
+}
+
+impl BringUp {
+    /// Checks each motor's ESC against the unique ID it was calibrated on
+    /// (`calibrated`, in motor order; empty: unknown). A node that did not
+    /// answer GetNodeInfo passes: its unique ID is unknown.
+    pub fn check_calibrated(
+        &self,
+        calibrated: &[String; MOTOR_COUNT],
+    ) -> Result<(), CalibratedElsewhere> {
+        for motor in &self.motors {
+            let now = self
+                .census
+                .nodes
+                .iter()
+                .find(|node| node.node_id == motor.node)
+                .and_then(|node| node.unique_id.clone());
+            let then = &calibrated[motor.motor];
+            if let Some(now) = now
+                && !then.is_empty()
+                && now != *then
+            {
+                return Err(CalibratedElsewhere {
+                    motor: motor.motor + 1,
+                    esc_index: motor.esc_index,
+                    node: motor.node,
+                    now,
+                    then: then.clone(),
+                });
+            }
+        }
+        Ok(())
+    }
 }
 
 fn note(event: BusEvent) -> String {
@@ -230,4 +284,61 @@ pub fn spool_up<B: CanBus + ?Sized>(
     bridge.bus_problem()?;
     let spool_ms = plan.end_us.saturating_sub(plan.start_us) / 1000;
     Ok(Some(bridge.check_spooled_up(spool_ms)?))
+}
+
+/// What the stop sequence did.
+#[derive(Debug, Default)]
+pub struct StopOutcome {
+    /// Steps the bus refused.
+    pub refused: u64,
+    /// The first refusal.
+    pub first_refusal: Option<crate::link::LinkError>,
+    /// The sequence could not be encoded (it ends there).
+    pub encode_error: Option<crate::bridge::BridgeError>,
+}
+
+/// Runs the bridge's stop sequence (zero for at least 300 ms, then
+/// disarm) on `bus`, bounded: every step is sent even when one is refused
+/// (a bus that is down may come back), and the whole takes
+/// [`crate::bridge::STOP_SEQUENCE_US`] plus the host's lateness. Received
+/// frames are drained meanwhile.
+pub fn stop_sequence<B: CanBus + ?Sized>(
+    bus: &mut B,
+    bridge: &mut crate::bridge::CanEscBridge,
+    mut now_us: impl FnMut() -> u64,
+) -> StopOutcome {
+    let mut outcome = StopOutcome::default();
+    loop {
+        let (frames, next_us) = match bridge.stop_frames(now_us()) {
+            Ok(Some(step)) => step,
+            Ok(None) => return outcome,
+            Err(error) => {
+                outcome.encode_error = Some(error);
+                return outcome;
+            }
+        };
+        for frame in frames.iter() {
+            match bus.send(frame) {
+                Ok(()) => bridge.sent(1),
+                Err(error) => {
+                    bridge.send_failed();
+                    outcome.refused += 1;
+                    outcome.first_refusal.get_or_insert(error);
+                    // The rest of this step would be refused too.
+                    break;
+                }
+            }
+        }
+        // Wait for the next step, draining what arrives.
+        loop {
+            let now = now_us();
+            if now >= next_us {
+                break;
+            }
+            let wait = std::time::Duration::from_micros(next_us - now);
+            if bus.receive(wait).is_err() {
+                std::thread::sleep(wait);
+            }
+        }
+    }
 }

@@ -27,9 +27,7 @@ use std::time::{Duration, SystemTime, UNIX_EPOCH};
 
 use esc_bridge::SimEscBank;
 use esc_bridge::bridge::prearm::PreArmConfig;
-use esc_bridge::bridge::{
-    BridgeConfig, CanEscBridge, CommandScaling, EscCommand, SPOOL_UP_RAMP_US, SpoolUpPlan,
-};
+use esc_bridge::bridge::{BridgeConfig, CanEscBridge, EscCommand, SpoolUpPlan};
 use esc_bridge::bring_up::{SpoolUpPeriods, bring_up};
 use esc_bridge::bus_node::{AllocatorSetup, BusNode, load_table, quadrig_node};
 use esc_bridge::dronecan::NodeId;
@@ -135,6 +133,8 @@ enum CanSideError {
     #[error(transparent)]
     SpoolUp(#[from] esc_bridge::bring_up::SpoolUpFailed),
     #[error(transparent)]
+    CalibratedElsewhere(#[from] esc_bridge::bring_up::CalibratedElsewhere),
+    #[error(transparent)]
     Table(#[from] esc_bridge::bus_node::LoadTableError),
     #[error("cannot name the bridge's node: {0}")]
     OwnNode(#[source] esc_bridge::dronecan::EncodeError),
@@ -182,36 +182,19 @@ fn bridge_config(setup: &EscSetup, can: &CanSetup) -> Result<BridgeConfig, Proce
     Ok(BridgeConfig {
         node_id,
         esc_map: can.esc_map,
-        scaling: match can.throttle_curves {
-            Some(curves) => CommandScaling::Calibrated { curves },
-            None => CommandScaling::Linear {
-                max_speed_rad_s: setup.motor.max_speed_rad_s,
-            },
-        },
+        scaling: setup.command_scaling(),
         command: match can.esc_command {
             EscCommandKind::Raw => EscCommand::Raw,
             EscCommandKind::Rpm => EscCommand::Rpm {
                 max_speed_rad_s: setup.motor.max_speed_rad_s,
             },
         },
-        restart_hint: restart_hint(&can.interface),
+        restart_hint: esc_bridge::socketcan_bus::bus_off_hint(&can.interface),
         initial_speed_rad_s: setup.initial_speed_rad_s,
         stale_after_ticks: ticks(can.esc_stale_ms),
         offline_after_ticks: ticks(can.esc_offline_ms),
         limits: can.throttle,
     })
-}
-
-/// What a bus-off's error adds, from the interface's settings: with
-/// `restart-ms` 0 a bus-off interface stays off. Nothing for a virtual
-/// interface, or one whose state cannot be read.
-fn restart_hint(interface: &str) -> Option<String> {
-    match esc_bridge::socketcan_bus::interface_state(interface) {
-        Ok(state) if state.restart_ms == Some(0) => Some(format!(
-            "; bus-off recovery is off (restart-ms 0): {interface} stays off until `sudo ip link set {interface} type can restart-ms 100`"
-        )),
-        _ => None,
-    }
 }
 
 /// The bridge's CAN socket, with every frame logged when `--can-log` asks.
@@ -274,6 +257,8 @@ enum Backend {
         bridge: Box<CanEscBridge>,
         port: CanPort,
         interface: String,
+        /// The realtime spool-up's ramp, µs of simulated time.
+        spool_ramp_us: u64,
     },
 }
 
@@ -294,6 +279,7 @@ fn setup(shell: &Shell, run: &RunPlan, setup: EscSetup) -> Result<(Backend, Port
                 bridge,
                 port,
                 interface: can.interface.clone(),
+                spool_ramp_us: setup.spool_up().map_or(0, |timing| timing.ramp_us),
             }
         }
     };
@@ -361,6 +347,11 @@ fn listen_before_arming(
             motor.rate_hz
         );
     }
+    if let Some(calibrated) = &can.calibrated_unique_ids {
+        found
+            .check_calibrated(calibrated)
+            .map_err(|e| failed(e.into()))?;
+    }
     eprintln!(
         "esc-bridge: pre-arm checks passed after {} ms",
         found.listened_us / 1000
@@ -385,6 +376,7 @@ fn tick_loop(
             bridge,
             port,
             interface,
+            spool_ramp_us,
         } => {
             let bus = port.bus();
             // The one place the mode is looked at: the loop is built for it.
@@ -401,17 +393,18 @@ fn tick_loop(
                         bus,
                         bridge,
                     ),
-                    RunMode::Realtime => spool(shell, bus, bridge, run, start).and_then(|()| {
-                        can_ticks(
-                            shell,
-                            run,
-                            start,
-                            &Realtime::new(run, start),
-                            ports,
-                            bus,
-                            bridge,
-                        )
-                    }),
+                    RunMode::Realtime => spool(shell, bus, bridge, run, start, *spool_ramp_us)
+                        .and_then(|()| {
+                            can_ticks(
+                                shell,
+                                run,
+                                start,
+                                &Realtime::new(run, start),
+                                ports,
+                                bus,
+                                bridge,
+                            )
+                        }),
                 })
             }));
             stop_sequence(bus, bridge);
@@ -448,12 +441,13 @@ fn spool(
     bridge: &mut CanEscBridge,
     run: &RunPlan,
     start: &RunControl,
+    ramp_us: u64,
 ) -> Result<(), ProcessError> {
     let wall_per_sim = run.period_ns as f64 / TICK_PERIOD_NS as f64;
     let scale = |sim_us: u64| (sim_us as f64 * wall_per_sim) as u64;
     let plan = SpoolUpPlan {
         start_us: monotonic_us(),
-        ramp_us: scale(SPOOL_UP_RAMP_US),
+        ramp_us: scale(ramp_us),
         end_us: (start.start_monotonic_ns.saturating_sub(run.period_ns)) / 1000,
     };
     let periods = SpoolUpPeriods {
@@ -595,46 +589,23 @@ fn monotonic_us() -> u64 {
     realtime::monotonic_now_ns() / 1000
 }
 
-/// The stop sequence (zero for at least 300 ms, then disarm), bounded:
-/// every step is sent even when one is refused (a bus that is down may come
-/// back), and the whole takes [`esc_bridge::bridge::STOP_SEQUENCE_US`] plus
-/// the host's lateness. Received frames are drained meanwhile.
+/// The stop sequence ([`esc_bridge::bring_up::stop_sequence`]), with what
+/// it did on the log.
 fn stop_sequence(bus: &mut dyn CanBus, bridge: &mut CanEscBridge) {
     eprintln!("esc-bridge: commanding zero for 300 ms, then disarming");
-    let mut refused = 0u64;
-    loop {
-        let step = match bridge.stop_frames(monotonic_us()) {
-            Ok(Some(step)) => step,
-            Ok(None) => break,
-            Err(error) => {
-                eprintln!("esc-bridge: error: cannot encode the stop sequence: {error}");
-                return;
-            }
-        };
-        let (frames, next_us) = step;
-        if let Err(error) = send_all(bus, bridge, &frames) {
-            if refused == 0 {
-                eprintln!("esc-bridge: error: the stop sequence cannot be sent: {error}");
-            }
-            refused += 1;
-        }
-        // Wait for the next step, draining what arrives.
-        loop {
-            let now_us = monotonic_us();
-            if now_us >= next_us {
-                break;
-            }
-            let wait = Duration::from_micros(next_us - now_us);
-            if bus.receive(wait).is_err() {
-                std::thread::sleep(wait);
-            }
-        }
+    let outcome = esc_bridge::bring_up::stop_sequence(bus, bridge, monotonic_us);
+    if let Some(error) = outcome.encode_error {
+        eprintln!("esc-bridge: error: cannot encode the stop sequence: {error}");
+        return;
     }
-    if refused == 0 {
-        eprintln!("esc-bridge: ESCs disarmed");
-    } else {
-        eprintln!(
-            "esc-bridge: error: {refused} steps of the stop sequence were refused by the bus; the ESCs' own command timeout is what stops them"
-        );
+    match outcome.first_refusal {
+        None => eprintln!("esc-bridge: ESCs disarmed"),
+        Some(error) => {
+            eprintln!("esc-bridge: error: the stop sequence cannot be sent: {error}");
+            eprintln!(
+                "esc-bridge: error: {} steps of the stop sequence were refused by the bus; the ESCs' own command timeout is what stops them",
+                outcome.refused
+            );
+        }
     }
 }

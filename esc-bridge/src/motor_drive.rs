@@ -115,8 +115,6 @@ pub struct MotorDrive {
     /// Per level, per driven index.
     sums: Vec<Vec<Sums>>,
     seen: Vec<Seen>,
-    /// The throttle last sent to the driven ESCs, RawCommand units.
-    sent_raw: i16,
 }
 
 impl MotorDrive {
@@ -132,7 +130,6 @@ impl MotorDrive {
             stop: StopSequence::default(),
             sums,
             seen: Vec::new(),
-            sent_raw: 0,
         }
     }
 
@@ -154,16 +151,6 @@ impl MotorDrive {
         self.config.plan.iter().map(|level| level.hold_us).sum()
     }
 
-    /// Whether the stop sequence has begun.
-    pub fn stopping(&self) -> bool {
-        self.stop.started()
-    }
-
-    /// The throttle last sent to the driven ESCs, fraction of full scale.
-    pub fn sent_throttle(&self) -> f64 {
-        f64::from(self.sent_raw) / f64::from(RAW_COMMAND_MAX)
-    }
-
     /// What to send at `now_us`; `stop` asks for the stop sequence now
     /// (Ctrl-C, an error in the shell). The first call starts the plan.
     pub fn poll(&mut self, now_us: u64, stop: bool) -> DriveStep {
@@ -173,7 +160,6 @@ impl MotorDrive {
             return match self.stop.step(now_us) {
                 StopStep::Zero { next_us } => {
                     self.limiter.apply(0);
-                    self.sent_raw = 0;
                     DriveStep::Command {
                         command: self.command(0),
                         arm: false,
@@ -186,13 +172,13 @@ impl MotorDrive {
         }
         let wanted = level.map_or(0.0, |(index, _)| self.config.plan[index].throttle);
         let wanted_raw = (wanted.clamp(0.0, 1.0) * f64::from(RAW_COMMAND_MAX)).round() as i16;
-        self.sent_raw = self.limiter.apply(wanted_raw);
+        let raw = self.limiter.apply(wanted_raw);
         let arm = now_us >= self.next_arming_us;
         if arm {
             self.next_arming_us = now_us.max(started_us) + ARMING_PERIOD_US;
         }
         DriveStep::Command {
-            command: self.command(self.sent_raw),
+            command: self.command(raw),
             arm,
             next_us: now_us + COMMAND_PERIOD_US,
         }

@@ -26,6 +26,31 @@ pub struct EscSetup {
     pub can: Option<CanSetup>,
 }
 
+impl EscSetup {
+    /// How the bridge turns set-points into RawCommand values: through the
+    /// calibration's curves, else linearly to the top speed.
+    pub fn command_scaling(&self) -> crate::bridge::CommandScaling {
+        match self.can.as_ref().and_then(|can| can.throttle_curves) {
+            Some(curves) => crate::bridge::CommandScaling::Calibrated { curves },
+            None => crate::bridge::CommandScaling::Linear {
+                max_speed_rad_s: self.motor.max_speed_rad_s,
+            },
+        }
+    }
+
+    /// The spool-up before tick 0 of a realtime run on CAN ESCs (none
+    /// without CAN): the launcher delays tick 0 by its length, the bridge
+    /// ramps over its ramp.
+    pub fn spool_up(&self) -> Option<crate::bridge::SpoolUpTiming> {
+        let can = self.can.as_ref()?;
+        Some(crate::bridge::SpoolUpTiming::new(
+            &self.command_scaling(),
+            self.initial_speed_rad_s,
+            &can.throttle,
+        ))
+    }
+}
+
 /// How the bridge reaches DroneCAN ESCs. Bench configuration: not part of
 /// the run's configuration hash.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
@@ -52,6 +77,10 @@ pub struct CanSetup {
     /// calibration file (`rig run --esc-calibration`); none: RawCommand is
     /// scaled linearly to the top speed, as the simulated bank takes it.
     pub throttle_curves: Option<[ThrottleCurve; rig_msgs::MOTOR_COUNT]>,
+    /// With the curves: the unique ID (32 hex digits, empty if unknown) of
+    /// each motor's ESC when it was calibrated; the bridge refuses a run
+    /// whose ESC index is now on another ESC.
+    pub calibrated_unique_ids: Option<[String; rig_msgs::MOTOR_COUNT]>,
     /// What the bridge sends: `raw` (RawCommand, throttle) or `rpm`
     /// (RPMCommand, for ESCs in closed-loop speed control).
     pub esc_command: EscCommandKind,

@@ -31,6 +31,18 @@ const CONTROL_BYTES: usize = 64;
 #[repr(C, align(8))]
 struct ControlBuffer([u8; CONTROL_BYTES]);
 
+/// What a bus-off's error adds, from the interface's settings: with
+/// `restart-ms` 0 a bus-off interface stays off until restarted by hand.
+/// Nothing for a virtual interface, or one whose state cannot be read.
+pub fn bus_off_hint(interface: &str) -> Option<String> {
+    match interface_state(interface) {
+        Ok(state) if state.restart_ms == Some(0) => Some(format!(
+            "; bus-off recovery is off (restart-ms 0): {interface} stays off until `sudo ip link set {interface} type can restart-ms 100`"
+        )),
+        _ => None,
+    }
+}
+
 /// A raw CAN socket bound to one interface, with error frames on and own
 /// frames off (see the module docs).
 pub struct SocketCanBus {

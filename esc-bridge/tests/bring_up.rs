@@ -460,3 +460,38 @@ fn throttle_escs_without_a_calibration_are_refused_at_the_end_naming_each_motor(
         assert!((speed - 707.1).abs() < 0.5, "{speed}");
     }
 }
+
+#[test]
+fn a_stop_during_the_spool_up_ends_it_at_once_for_the_stop_sequence() {
+    let mut bridge = spool_bridge(CommandScaling::Linear {
+        max_speed_rad_s: 1000.0,
+    });
+    let (mut ours, theirs) = LoopbackBus::pair();
+    let mut clock = bench_clock(emulator(4, 20, false), theirs, Others::default());
+    let plan = SpoolUpPlan {
+        start_us: 0,
+        ramp_us: SPOOL_UP_RAMP_US,
+        end_us: SPOOL_UP_US - 1000,
+    };
+    let periods = SpoolUpPeriods {
+        command_us: 1000,
+        arming_us: 100_000,
+    };
+    // The signal comes 200 commands into the ramp.
+    let mut polls = 0;
+    let outcome = spool_up(&mut ours, &mut bridge, &mut clock, plan, periods, || {
+        polls += 1;
+        polls > 200
+    });
+    assert!(matches!(outcome, Ok(None)), "{outcome:?}");
+    assert_eq!(polls, 201);
+    // The stop sequence follows, and nothing but zeros leaves after it began.
+    let outcome = esc_bridge::bring_up::stop_sequence(&mut ours, &mut bridge, &mut clock);
+    assert_eq!(outcome.refused, 0);
+    assert!(
+        bridge
+            .spool_up_frames(1.0, true)
+            .expect("frames")
+            .is_empty()
+    );
+}

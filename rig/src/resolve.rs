@@ -170,13 +170,7 @@ pub struct CanArgs {
     /// What the bridge sends: `raw` (RawCommand, throttle: every DroneCAN
     /// ESC) or `rpm` (RPMCommand, a speed set-point: ESCs configured for
     /// closed-loop speed control, which need no calibration).
-    #[arg(
-        long,
-        value_enum,
-        default_value = "raw",
-        requires = "can",
-        conflicts_with = "esc_calibration"
-    )]
+    #[arg(long, value_enum, default_value = "raw", requires = "can")]
     pub esc_command: EscCommandArg,
 }
 
@@ -232,11 +226,22 @@ impl CanArgs {
         let Some(interface) = self.can.clone() else {
             return Ok(None);
         };
-        let throttle_curves = self
+        if self.esc_command == EscCommandArg::Rpm && self.esc_calibration.is_some() {
+            return Err(CalibrationError::WithRpmCommand);
+        }
+        let calibration = self
             .esc_calibration
             .as_deref()
-            .map(|path| Calibration::load(path)?.motor_curves(&self.esc_map, path))
+            .map(|path| {
+                let calibration = Calibration::load(path)?;
+                let curves = calibration.motor_curves(&self.esc_map, path)?;
+                Ok::<_, CalibrationError>((curves, calibration.motor_unique_ids(&self.esc_map)))
+            })
             .transpose()?;
+        let (throttle_curves, calibrated_unique_ids) = match calibration {
+            Some((curves, ids)) => (Some(curves), Some(ids)),
+            None => (None, None),
+        };
         Ok(Some(CanSetup {
             can_log: self.can_log.clone(),
             esc_map: self.esc_map,
@@ -253,6 +258,7 @@ impl CanArgs {
                     .unwrap_or_else(|| esc_bridge::bus_node::default_allocation_table(&interface))
             }),
             throttle_curves,
+            calibrated_unique_ids,
             esc_command: match self.esc_command {
                 EscCommandArg::Raw => EscCommandKind::Raw,
                 EscCommandArg::Rpm => EscCommandKind::Rpm,

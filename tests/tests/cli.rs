@@ -648,7 +648,7 @@ fn issue_15_rpm_command_refuses_a_calibration() {
     let stderr = String::from_utf8_lossy(&output.stderr);
     assert_eq!(output.status.code(), Some(2), "{stderr}");
     assert!(
-        stderr.contains("--esc-command <ESC_COMMAND>") && stderr.contains("--esc-calibration"),
+        stderr.contains("--esc-calibration does not apply with --esc-command rpm"),
         "{stderr}"
     );
 }

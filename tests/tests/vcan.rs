@@ -535,6 +535,36 @@ fn issue_4_vcan_lockstep_helix_is_bit_identical_to_the_run_without_can() {
 /// deadlines, and tracks as in lockstep.
 const VM_PERIOD_US: u64 = 5000;
 
+/// The realtime run in `out` flew as the in-process run in `sim`: no
+/// touchdown, and each axis's position RMSE within `tolerance_m` of it
+/// (20 cm for the flights that prove the loop closes through CAN). The ESCs
+/// report on their own clock (status up to 20 ms old) and a VM stall delays
+/// some ticks, so the telemetry is not identical: VM runs measured at most
+/// 1.1 mm (helix) and 5.2 mm (hover-pulse's z, before the spool-up) of RMSE
+/// difference. At 5 ms per tick even a 250 ms stall is 50 ms of simulated
+/// time on held commands; 20 cm is far above that and far below a loop that
+/// diverges or is not closed through CAN.
+pub(crate) fn assert_flies_as_in_process(out: &Path, sim: &Path, what: &str, tolerance_m: f64) {
+    let metrics = |dir: &Path| -> serde_json::Value {
+        serde_json::from_str(&std::fs::read_to_string(dir.join("metrics.json")).unwrap()).unwrap()
+    };
+    let (realtime, reference) = (metrics(out), metrics(sim));
+    assert!(
+        realtime["touchdown"].is_null(),
+        "{what}: touched down in realtime through CAN: {}",
+        realtime["touchdown"]
+    );
+    for axis in ["x", "y", "z"] {
+        let got = realtime[axis]["rmse_m"].as_f64().unwrap();
+        let expected = reference[axis]["rmse_m"].as_f64().unwrap();
+        eprintln!("{what}: {axis} RMSE {got:.4} m in realtime, {expected:.4} m in-process");
+        assert!(
+            (got - expected).abs() < tolerance_m,
+            "{what}: {axis} RMSE {got} m through CAN in realtime (in-process: {expected} m)"
+        );
+    }
+}
+
 fn realtime_flies(name: &str) {
     let _serial = serial();
     require_bus();
@@ -594,31 +624,7 @@ fn realtime_flies(name: &str) {
         load.duration_s
     );
     assert!(worst_case <= 0.40, "{load:?} ×{slowdown}");
-    let metrics = |dir: &Path| -> serde_json::Value {
-        serde_json::from_str(&std::fs::read_to_string(dir.join("metrics.json")).unwrap()).unwrap()
-    };
-    let (realtime, reference) = (metrics(&out), metrics(&dir.join("sim")));
-    // It flies as in lockstep. The ESCs report on their own clock (status
-    // up to 20 ms old) and a VM stall delays some ticks, so the telemetry
-    // is not identical: 6 VM runs measured at most 1.1 mm (helix) and
-    // 4.1 mm (hover-pulse's z) of RMSE difference. At 5 ms per tick even a
-    // 250 ms stall is 50 ms of simulated time on held commands; 20 cm is
-    // far above that and far below a loop that diverges or is not closed
-    // through CAN.
-    assert!(
-        realtime["touchdown"].is_null(),
-        "{name}: touched down in realtime through CAN: {}",
-        realtime["touchdown"]
-    );
-    for axis in ["x", "y", "z"] {
-        let got = realtime[axis]["rmse_m"].as_f64().unwrap();
-        let lockstep = reference[axis]["rmse_m"].as_f64().unwrap();
-        eprintln!("{name}: {axis} RMSE {got:.4} m in realtime, {lockstep:.4} m in lockstep");
-        assert!(
-            (got - lockstep).abs() < 0.2,
-            "{name}: {axis} RMSE {got} m through CAN in realtime (lockstep: {lockstep} m)"
-        );
-    }
+    assert_flies_as_in_process(&out, &dir.join("sim"), name, 0.2);
     let timing = timing(&out);
     let link = &timing["esc_link"];
     // esc.Status at 50 Hz per ESC over the run's 6 s at least (the bridge
@@ -733,19 +739,10 @@ fn issue_15_vcan_rpm_command_flies_and_status_extended_reaches_the_bridge() {
         ],
     );
     assert_success(&output, "rig run --can --esc-command rpm");
-    let metrics = |dir: &Path| -> serde_json::Value {
-        serde_json::from_str(&std::fs::read_to_string(dir.join("metrics.json")).unwrap()).unwrap()
-    };
-    let (realtime, reference) = (metrics(&out), metrics(&dir.join("sim")));
-    assert!(realtime["touchdown"].is_null(), "{}", realtime["touchdown"]);
-    // The limits of the RawCommand flight above: the emulated ESCs follow
-    // the set-point in closed loop, as the simulated bank does.
-    for axis in ["x", "y", "z"] {
-        let got = realtime[axis]["rmse_m"].as_f64().unwrap();
-        let lockstep = reference[axis]["rmse_m"].as_f64().unwrap();
-        eprintln!("rpm: {axis} RMSE {got:.4} m, in-process {lockstep:.4} m");
-        assert!((got - lockstep).abs() < 0.2, "{axis}: {got} vs {lockstep}");
-    }
+    // The emulated ESCs follow the set-point in closed loop, as the
+    // simulated bank does: as close as the RawCommand flights come (they
+    // measured 0.2 mm).
+    assert_flies_as_in_process(&out, &dir.join("sim"), "rpm", 0.02);
     let logged = read_log(&log);
     let sent = census(&logged.sent_by(BRIDGE_NODE_ID));
     // Only RPMCommand, at hover about 6752 rpm (707 rad/s), the stop too.

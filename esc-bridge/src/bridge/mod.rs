@@ -27,8 +27,8 @@
 use rig_msgs::{EscFeedback, EscLinkStats, MOTOR_COUNT, MotorCommand, Stamp};
 
 use crate::dronecan::{
-    Allocation, ArmingStatus, CanFrame, CanId, EscStatus, EscStatusExtended, Message, NodeHealth,
-    NodeId, NodeMode, NodeStatus, Priority, RawCommand, Receiver, RpmCommand, RxError, SafetyState,
+    Allocation, ArmingStatus, CanId, EscStatus, EscStatusExtended, Message, NodeHealth, NodeId,
+    NodeMode, NodeStatus, Priority, RawCommand, Receiver, RpmCommand, RxError, SafetyState,
     Transmitter,
 };
 use crate::link::{ForeignFrame, Received};
@@ -37,6 +37,7 @@ use crate::sim::{RAW_COMMAND_MAX, rpm_to_speed, speed_to_rpm};
 mod bus_errors;
 mod error;
 mod esc_map;
+mod frames;
 mod limits;
 pub mod prearm;
 mod scaling;
@@ -45,13 +46,15 @@ mod stop;
 
 pub use error::{BridgeError, UniquePrefix};
 pub use esc_map::{EscMap, EscMapError, MAX_ESC_INDEX};
+pub use frames::{FrameBatch, MAX_FRAMES_PER_TICK};
 pub use limits::{
     DEFAULT_THROTTLE_CAP, DEFAULT_THROTTLE_SLEW_PER_S, Limiter, MAX_THROTTLE_SLEW_PER_S,
     ThrottleLimits, ThrottleLimitsError,
 };
 pub use scaling::{CommandScaling, EscCommand};
 pub use spool_up::{
-    SPOOL_UP_RAMP_US, SPOOL_UP_TOLERANCE, SPOOL_UP_US, ShortMotor, SpoolUpError, SpoolUpPlan,
+    SPOOL_UP_HOLD_US, SPOOL_UP_RAMP_US, SPOOL_UP_TOLERANCE, SPOOL_UP_US, ShortMotor, SpoolUpError,
+    SpoolUpPlan, SpoolUpTiming,
 };
 pub use stop::{
     DISARM_PERIOD_US, DISARM_REPEATS, MIN_ZERO_US, STOP_SEQUENCE_US, StopSequence, StopStep,
@@ -114,57 +117,6 @@ struct EscTrack {
     received_tick: u64,
     /// A Status arrived since the last command was sent.
     fresh: bool,
-}
-
-/// Up to this many frames leave the bridge in one tick (RawCommand ≤ 6
-/// frames for 20 slots, NodeStatus, SafetyState, ArmingStatus: 1 each).
-pub const MAX_FRAMES_PER_TICK: usize = 12;
-
-/// The frames of one tick, in send order.
-#[derive(Clone, Copy, Debug)]
-pub struct FrameBatch {
-    frames: [Option<CanFrame>; MAX_FRAMES_PER_TICK],
-    len: usize,
-}
-
-impl Default for FrameBatch {
-    fn default() -> Self {
-        Self {
-            frames: [None; MAX_FRAMES_PER_TICK],
-            len: 0,
-        }
-    }
-}
-
-impl FrameBatch {
-    fn push_all(&mut self, frames: &[CanFrame]) -> Result<(), BridgeError> {
-        if self.len + frames.len() > MAX_FRAMES_PER_TICK {
-            return Err(BridgeError::Encode {
-                what: "the tick's frames",
-                detail: format!("more than {MAX_FRAMES_PER_TICK} frames"),
-            });
-        }
-        for frame in frames {
-            self.frames[self.len] = Some(*frame);
-            self.len += 1;
-        }
-        Ok(())
-    }
-
-    /// The frames, in send order.
-    pub fn iter(&self) -> impl Iterator<Item = &CanFrame> {
-        self.frames[..self.len].iter().flatten()
-    }
-
-    /// Number of frames.
-    pub fn len(&self) -> usize {
-        self.len
-    }
-
-    /// True when the tick sends nothing.
-    pub fn is_empty(&self) -> bool {
-        self.len == 0
-    }
 }
 
 /// The bridge core.

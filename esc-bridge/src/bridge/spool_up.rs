@@ -2,7 +2,8 @@
 //! start at rest, the plant at the scenario's initial rotor speed (hover).
 //! Between the start message and tick 0's release the bridge ramps each
 //! motor's throttle from zero to the throttle of that speed (through the
-//! scaling, under the cap) over [`SPOOL_UP_RAMP_US`], holds it, and at the
+//! scaling, under the cap) over [`SPOOL_UP_RAMP_US`] (longer where the slew
+//! limit needs it), holds it, and at the
 //! end checks that every ESC reports a speed within [`SPOOL_UP_TOLERANCE`]
 //! of it: the first tick then starts from the speed the plant assumes, and
 //! the throttle limiter, which starts at that throttle, sees no step.
@@ -13,17 +14,55 @@
 
 use rig_msgs::MOTOR_COUNT;
 
-use super::{BridgeError, CanEscBridge, FrameBatch};
-use crate::sim::rpm_to_speed;
+use super::{BridgeError, CanEscBridge, CommandScaling, FrameBatch, ThrottleLimits};
+use crate::sim::{RAW_COMMAND_MAX, rpm_to_speed};
 
 /// Ramp from zero to the initial throttle, µs of simulated time (ArduPilot's
 /// `MOT_SPOOL_TIME` default, 0.5 s).
 pub const SPOOL_UP_RAMP_US: u64 = 500_000;
-/// The whole spool-up, ramp and hold, µs of simulated time: the launcher
-/// releases tick 0 this much later in a realtime run on CAN ESCs. The hold
-/// is 50 time constants of a 20 ms motor, and leaves a real ESC's
-/// sensorless start (a few hundred ms) time to settle.
-pub const SPOOL_UP_US: u64 = 1_500_000;
+/// The hold after the ramp, µs of simulated time: 50 time constants of a
+/// 20 ms motor, and time for a real ESC's sensorless start (a few hundred
+/// ms) to settle.
+pub const SPOOL_UP_HOLD_US: u64 = 1_000_000;
+/// The whole spool-up at the default limits, ramp and hold, µs of
+/// simulated time: the launcher releases tick 0 this much later in a
+/// realtime run on CAN ESCs (longer when the slew limit makes the ramp
+/// longer, [`SpoolUpTiming`]).
+pub const SPOOL_UP_US: u64 = SPOOL_UP_RAMP_US + SPOOL_UP_HOLD_US;
+
+/// How long the spool-up takes, µs of simulated time.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct SpoolUpTiming {
+    /// The ramp from zero to the initial throttle: [`SPOOL_UP_RAMP_US`], or
+    /// longer where the slew limit needs it.
+    pub ramp_us: u64,
+    /// Ramp and hold: how much later tick 0 is released.
+    pub total_us: u64,
+}
+
+impl SpoolUpTiming {
+    /// The timing for motors ramped to the throttle of `initial_speed_rad_s`
+    /// through `scaling`, under `limits`: the ramp never changes throttle
+    /// faster than the slew limit allows.
+    pub fn new(
+        scaling: &CommandScaling,
+        initial_speed_rad_s: f64,
+        limits: &ThrottleLimits,
+    ) -> Self {
+        let highest = (0..MOTOR_COUNT)
+            .map(|motor| {
+                let raw = scaling.raw(motor, initial_speed_rad_s);
+                (f64::from(raw) / f64::from(RAW_COMMAND_MAX)).min(limits.cap)
+            })
+            .fold(0.0, f64::max);
+        let slewed_us = (highest / limits.slew_per_s * 1e6).ceil() as u64;
+        let ramp_us = SPOOL_UP_RAMP_US.max(slewed_us);
+        Self {
+            ramp_us,
+            total_us: ramp_us + SPOOL_UP_HOLD_US,
+        }
+    }
+}
 /// At the end every reported speed must be within this fraction of the
 /// initial rotor speed: 5 %, which is 10 % of thrust (thrust goes with
 /// ω²). The uncalibrated linear command misses hover on an open-loop ESC
@@ -176,6 +215,34 @@ impl CanEscBridge {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn the_ramp_honours_the_slew_limit() {
+        let scaling = CommandScaling::Linear {
+            max_speed_rad_s: 1000.0,
+        };
+        // Hover at 70.7 %: the default slew (2000 %/s) ramps in 35 ms, so
+        // the 0.5 s floor holds; 50 %/s needs 1.414 s.
+        let quick = SpoolUpTiming::new(&scaling, 707.1, &ThrottleLimits::default());
+        assert_eq!(quick.ramp_us, SPOOL_UP_RAMP_US);
+        assert_eq!(quick.total_us, SPOOL_UP_US);
+        let slow = ThrottleLimits {
+            cap: 1.0,
+            slew_per_s: 0.5,
+        };
+        let slow = SpoolUpTiming::new(&scaling, 707.1, &slow);
+        assert!((1_414_000..1_415_000).contains(&slow.ramp_us), "{slow:?}");
+        assert_eq!(slow.total_us, slow.ramp_us + SPOOL_UP_HOLD_US);
+        // A cap below hover: the ramp goes to the cap only.
+        let capped = ThrottleLimits {
+            cap: 0.3,
+            slew_per_s: 0.5,
+        };
+        assert_eq!(
+            SpoolUpTiming::new(&scaling, 707.1, &capped).ramp_us,
+            600_000
+        );
+    }
 
     #[test]
     fn the_ramp_is_linear_then_holds() {

@@ -108,7 +108,7 @@ impl ThrottleCurve {
             return Err(FitError::TooFewPoints(if distinct {
                 points.len()
             } else {
-                1
+                points.len().min(1)
             }));
         }
         let a_rad2_s2 = (r1 * s22 - r2 * s12) / det;
@@ -244,6 +244,7 @@ mod tests {
 
     #[test]
     fn unusable_points_are_refused_naming_the_problem() {
+        assert_eq!(ThrottleCurve::fit(&[]), Err(FitError::TooFewPoints(0)));
         let one = points(&[0.5], |_| 500.0);
         assert_eq!(ThrottleCurve::fit(&one), Err(FitError::TooFewPoints(1)));
         let same = points(&[0.5, 0.5], |_| 500.0);

@@ -21,8 +21,14 @@
 //! ```
 
 mod curve;
+mod levels;
 
 pub use curve::{CurvePoint, FitError, ThrottleCurve};
+pub use levels::{LevelPoints, LevelProblem, MAX_DRIFT, MIN_REPORTS, points_from_levels};
+
+/// Largest relative speed error of a fitted curve at any measured level
+/// accepted: beyond it the ESC's response is not of the curve's shape.
+pub const MAX_FIT_ERROR: f64 = 0.05;
 
 use std::path::Path;
 
@@ -106,6 +112,11 @@ pub enum CalibrationError {
         /// The curve.
         curve: ThrottleCurve,
     },
+    /// A calibration with RPMCommand.
+    #[error(
+        "--esc-calibration does not apply with --esc-command rpm: an ESC in closed-loop speed control takes the speed set-point itself, not a throttle"
+    )]
+    WithRpmCommand,
     /// A motor's ESC index has no entry.
     #[error(
         "{path} has no curve for ESC index {esc_index} (motor {motor}); it covers {covered}: calibrate every ESC the run uses (rig esc-calibrate)"
@@ -199,6 +210,19 @@ impl Calibration {
             *curve = esc.curve;
         }
         Ok(curves)
+    }
+
+    /// The unique ID each motor's ESC had when it was calibrated, through
+    /// `esc_map` (empty where the file has none).
+    pub fn motor_unique_ids(&self, esc_map: &EscMap) -> [String; rig_msgs::MOTOR_COUNT] {
+        std::array::from_fn(|motor| {
+            let esc_index = esc_map.esc_index(motor);
+            self.esc
+                .iter()
+                .find(|esc| esc.esc_index == esc_index)
+                .map(|esc| esc.unique_id.clone())
+                .unwrap_or_default()
+        })
     }
 
     /// The file's text.

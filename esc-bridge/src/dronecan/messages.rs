@@ -86,18 +86,8 @@ impl RawCommand {
     /// Up to 20 commands, stored as given; values outside int14 are
     /// saturated when encoded.
     pub fn new(commands: &[i16]) -> Result<Self, EncodeError> {
-        let mut stored = [0i16; Self::MAX_COMMANDS];
-        let destination = stored
-            .get_mut(..commands.len())
-            .ok_or(EncodeError::ArrayTooLong {
-                len: commands.len(),
-                capacity: Self::MAX_COMMANDS,
-            })?;
-        destination.copy_from_slice(commands);
-        Ok(Self {
-            commands: stored,
-            len: commands.len() as u8,
-        })
+        let (commands, len) = store_slots(commands)?;
+        Ok(Self { commands, len })
     }
 
     /// The commands, slot i for ESC index i (as given to [`Self::new`], or
@@ -136,19 +126,7 @@ impl Message for RawCommand {
     }
 
     fn decode(payload: &[u8]) -> Result<Self, DecodeError> {
-        let count = payload.len() * 8 / usize::from(Self::COMMAND_BITS);
-        if count > Self::MAX_COMMANDS {
-            return Err(DecodeError::ArrayTooLong {
-                len: count,
-                capacity: Self::MAX_COMMANDS,
-            });
-        }
-        // A length no command count produces (e.g. 1 or 3 bytes) means a
-        // truncated or foreign payload.
-        expect_exact_length(
-            payload,
-            (count * usize::from(Self::COMMAND_BITS)).div_ceil(8),
-        )?;
+        let count = tail_array_count(payload, Self::COMMAND_BITS)?;
         let mut reader = BitReader::new(payload);
         let mut commands = [0i16; Self::MAX_COMMANDS];
         for command in commands.iter_mut().take(count) {
@@ -160,6 +138,38 @@ impl Message for RawCommand {
             len: count as u8,
         })
     }
+}
+
+/// The ESC-indexed arrays (RawCommand's and RPMCommand's, `[<=20]`):
+/// `values` in 20 slots, and how many.
+fn store_slots<T: Copy + Default>(
+    values: &[T],
+) -> Result<([T; RawCommand::MAX_COMMANDS], u8), EncodeError> {
+    let mut stored = [T::default(); RawCommand::MAX_COMMANDS];
+    let destination = stored
+        .get_mut(..values.len())
+        .ok_or(EncodeError::ArrayTooLong {
+            len: values.len(),
+            capacity: RawCommand::MAX_COMMANDS,
+        })?;
+    destination.copy_from_slice(values);
+    Ok((stored, values.len() as u8))
+}
+
+/// How many `bits`-wide items a tail-optimised array (no length prefix)
+/// holds: as many as fit, the last byte's padding being under 8 bits. A
+/// length no count produces (e.g. 1 or 3 bytes of int14) means a truncated
+/// or foreign payload.
+fn tail_array_count(payload: &[u8], bits: u8) -> Result<usize, DecodeError> {
+    let count = payload.len() * 8 / usize::from(bits);
+    if count > RawCommand::MAX_COMMANDS {
+        return Err(DecodeError::ArrayTooLong {
+            len: count,
+            capacity: RawCommand::MAX_COMMANDS,
+        });
+    }
+    expect_exact_length(payload, (count * usize::from(bits)).div_ceil(8))?;
+    Ok(count)
 }
 
 /// `uavcan.equipment.esc.Status` (1034): one ESC's telemetry.
@@ -285,18 +295,8 @@ impl RpmCommand {
     /// Up to 20 set-points, rpm, stored as given; values outside int18 are
     /// saturated when encoded.
     pub fn new(rpm: &[i32]) -> Result<Self, EncodeError> {
-        let mut stored = [0i32; RawCommand::MAX_COMMANDS];
-        let destination = stored
-            .get_mut(..rpm.len())
-            .ok_or(EncodeError::ArrayTooLong {
-                len: rpm.len(),
-                capacity: RawCommand::MAX_COMMANDS,
-            })?;
-        destination.copy_from_slice(rpm);
-        Ok(Self {
-            rpm: stored,
-            len: rpm.len() as u8,
-        })
+        let (rpm, len) = store_slots(rpm)?;
+        Ok(Self { rpm, len })
     }
 
     /// The set-points, slot i for ESC index i.
@@ -332,18 +332,7 @@ impl Message for RpmCommand {
     }
 
     fn decode(payload: &[u8]) -> Result<Self, DecodeError> {
-        // Tail array: as many whole int18 as the payload holds (the
-        // padding of the last byte is < 8 bits).
-        let count = payload.len() * 8 / usize::from(Self::RPM_BITS);
-        if count > RawCommand::MAX_COMMANDS {
-            return Err(DecodeError::ArrayTooLong {
-                len: count,
-                capacity: RawCommand::MAX_COMMANDS,
-            });
-        }
-        // A length no set-point count produces means a truncated or
-        // foreign payload.
-        expect_exact_length(payload, (count * usize::from(Self::RPM_BITS)).div_ceil(8))?;
+        let count = tail_array_count(payload, Self::RPM_BITS)?;
         let mut reader = BitReader::new(payload);
         let mut rpm = [0i32; RawCommand::MAX_COMMANDS];
         for slot in rpm.iter_mut().take(count) {

@@ -11,12 +11,8 @@
 use std::path::PathBuf;
 
 use anyhow::Context as _;
-use esc_bridge::bus_node::{
-    AllocatorSetup, BusEvent, BusNode, default_allocation_table, load_table,
-};
-use esc_bridge::dronecan::node::{
-    AllocatorEvent, Census, CensusReport, DEFAULT_DISCOVERY_US, HexId,
-};
+use esc_bridge::bus_node::{BusEvent, BusNode};
+use esc_bridge::dronecan::node::{AllocatorEvent, Census, CensusReport, HexId};
 use esc_bridge::dronecan::{GetNodeInfoRequest, NodeId};
 use esc_bridge::socketcan_bus::{InterfaceState, SocketCanBus, interface_state};
 use serde::Serialize;
@@ -85,20 +81,11 @@ pub fn execute(args: CanScanArgs) -> Result<(), Failure> {
     };
     let node_id = NodeId::new(args.node_id).map_err(Failure::input)?;
     let state = interface_state(&args.interface).map_err(|e| failed(e.into()))?;
-    let allocator = if args.no_allocator {
-        None
-    } else {
-        let path = args
-            .allocation_table
-            .clone()
-            .unwrap_or_else(|| default_allocation_table(&args.interface));
-        let table = load_table(&path).map_err(Failure::input)?;
-        Some(AllocatorSetup {
-            table,
-            path,
-            discovery_us: DEFAULT_DISCOVERY_US,
-        })
-    };
+    let allocator = super::allocator_setup(
+        &args.interface,
+        args.no_allocator,
+        args.allocation_table.as_deref(),
+    )?;
     let bus = SocketCanBus::open(&args.interface).map_err(|e| failed(e.into()))?;
     let own = super::own_node(node_id, "can-scan")?;
     match allocator.as_ref().map(|setup| setup.path.as_path()) {

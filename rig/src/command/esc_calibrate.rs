@@ -7,14 +7,18 @@
 //! together, so a frame clamped to the bench stays balanced in yaw. Each
 //! level is held `--settle-s` + `--measure-s`; the speeds of the measuring
 //! part are its point, and a speed still changing across it (its halves
-//! differing by more than 2 %) refuses the calibration. Ctrl-C stops like a
+//! differing by more than 2 %) refuses the calibration; levels below the
+//! ESC's start, where the motor stands still, are left out and named; a
+//! fit that misses a level by more than 5 % is refused. Ctrl-C stops like a
 //! run: zeros for 300 ms, then disarm, and nothing is written.
 
 use std::path::PathBuf;
 
 use anyhow::{Context as _, anyhow};
 use esc_bridge::bridge::ThrottleLimits;
-use esc_bridge::calibration::{Calibration, CurvePoint, EscCalibration, ThrottleCurve};
+use esc_bridge::calibration::{
+    Calibration, CurvePoint, EscCalibration, MAX_FIT_ERROR, ThrottleCurve, points_from_levels,
+};
 use esc_bridge::motor_drive::{DriveConfig, Level, MotorDrive};
 use esc_bridge::state_file::write_whole;
 use rig_ipc::signals;
@@ -26,11 +30,6 @@ use crate::cli::exit_code::INTERRUPTED;
 
 /// Slew between levels, full scale per second.
 const CALIBRATION_SLEW_PER_S: f64 = 1.0;
-/// Largest change of speed across a level's measuring window accepted as
-/// steady, fraction.
-const MAX_DRIFT: f64 = 0.02;
-/// Fewest esc.Status reports a level's point is taken from.
-const MIN_REPORTS: u32 = 3;
 
 /// The arguments of `rig esc-calibrate`.
 #[derive(clap::Args)]
@@ -119,7 +118,10 @@ pub fn execute(args: EscCalibrateArgs) -> Result<(), Failure> {
         }
         heard
     } else {
-        args.esc_indices.clone()
+        let mut asked = args.esc_indices.clone();
+        asked.sort_unstable();
+        asked.dedup();
+        asked
     };
     let found = esc_drive::find(&census, &indices)?;
     let plan: Vec<Level> = (1..=args.levels)
@@ -157,45 +159,48 @@ pub fn execute(args: EscCalibrateArgs) -> Result<(), Failure> {
     let mut fits = Vec::new();
     let mut problems = Vec::new();
     for (position, esc) in found.iter().enumerate() {
-        let mut points = Vec::new();
-        for (level, per_index) in plan.iter().zip(&measured) {
-            let m = per_index[position];
-            if m.count < MIN_REPORTS {
-                problems.push(format!(
-                    "ESC index {}: {} esc.Status at throttle {:.1} % (at least {MIN_REPORTS} needed: raise --measure-s or the ESC's telemetry rate)",
-                    esc.esc_index,
-                    m.count,
-                    level.throttle * 100.0
-                ));
+        let levels: Vec<_> = plan
+            .iter()
+            .zip(&measured)
+            .map(|(level, per_index)| (level.throttle, per_index[position]))
+            .collect();
+        let found = match points_from_levels(&levels) {
+            Ok(found) => found,
+            Err(level_problems) => {
+                for problem in level_problems {
+                    problems.push(format!("ESC index {}: {problem}", esc.esc_index));
+                }
                 continue;
             }
-            let drift = (m.halves_rad_s[1] - m.halves_rad_s[0]).abs() / m.mean_speed_rad_s;
-            if drift > MAX_DRIFT {
-                problems.push(format!(
-                    "ESC index {}: the speed still changed by {:.1} % while measured at throttle {:.1} % (at most {:.0} %): raise --settle-s",
-                    esc.esc_index,
-                    drift * 100.0,
-                    level.throttle * 100.0,
-                    MAX_DRIFT * 100.0
-                ));
-                continue;
-            }
-            points.push(CurvePoint {
-                throttle: level.throttle,
-                speed_rad_s: m.mean_speed_rad_s,
-            });
+        };
+        if let Some(still) = found.still_up_to {
+            eprintln!(
+                "esc-calibrate: ESC index {} stood still up to throttle {:.1} %: the fit starts above",
+                esc.esc_index,
+                still * 100.0
+            );
         }
-        if !problems.is_empty() {
-            continue;
-        }
+        let points = found.points;
         match ThrottleCurve::fit(&points) {
-            Ok(curve) => fits.push(FitReport {
-                esc_index: esc.esc_index,
-                node_id: esc.node_id,
-                max_error_pct: curve.max_relative_error(&points) * 100.0,
-                curve,
-                points,
-            }),
+            Ok(curve) => {
+                let max_error = curve.max_relative_error(&points);
+                if max_error > MAX_FIT_ERROR {
+                    problems.push(format!(
+                        "ESC index {}: the curve ω² = a·t + b·t² misses a level by {:.1} % (at most {:.0} %): this ESC's response is not of that shape",
+                        esc.esc_index,
+                        max_error * 100.0,
+                        MAX_FIT_ERROR * 100.0
+                    ));
+                    continue;
+                }
+                fits.push(FitReport {
+                    esc_index: esc.esc_index,
+                    node_id: esc.node_id,
+                    max_error_pct: max_error * 100.0,
+                    curve,
+                    points,
+                });
+            }
             Err(error) => problems.push(format!("ESC index {}: {error}", esc.esc_index)),
         }
     }

@@ -8,12 +8,8 @@ use std::path::PathBuf;
 
 use anyhow::{Context as _, anyhow};
 use esc_bridge::bridge::{ARMING_PRIORITY, COMMAND_PRIORITY};
-use esc_bridge::bus_node::{
-    AllocatorSetup, BusEvent, BusNode, default_allocation_table, load_table,
-};
-use esc_bridge::dronecan::node::{
-    AllocatorEvent, Census, CensusReport, DEFAULT_DISCOVERY_US, HexId,
-};
+use esc_bridge::bus_node::{BusEvent, BusNode};
+use esc_bridge::dronecan::node::{AllocatorEvent, Census, CensusReport, HexId};
 use esc_bridge::dronecan::{
     ArmingStatus, EscStatus, GetNodeInfoRequest, Message as _, NodeId, Port, Priority, SafetyState,
 };
@@ -61,20 +57,11 @@ pub type Node = BusNode<SocketCanBus, Box<dyn FnMut() -> u64>>;
 /// Opens the bus as node `tool`, the allocator on unless told otherwise.
 pub fn open(args: &BusArgs, tool: &str) -> Result<Node, Failure> {
     let node_id = NodeId::new(args.node_id).map_err(Failure::input)?;
-    let allocator = if args.no_allocator {
-        None
-    } else {
-        let path = args
-            .allocation_table
-            .clone()
-            .unwrap_or_else(|| default_allocation_table(&args.interface));
-        let table = load_table(&path).map_err(Failure::input)?;
-        Some(AllocatorSetup {
-            table,
-            path,
-            discovery_us: DEFAULT_DISCOVERY_US,
-        })
-    };
+    let allocator = super::allocator_setup(
+        &args.interface,
+        args.no_allocator,
+        args.allocation_table.as_deref(),
+    )?;
     let bus = SocketCanBus::open(&args.interface).map_err(|e| failed(e.into()))?;
     let own = super::own_node(node_id, tool)?;
     let clock: Box<dyn FnMut() -> u64> = Box::new(super::monotonic_clock());

@@ -66,8 +66,9 @@ pub struct EscSimArgs {
     motor: MotorArg,
     /// With `--motor throttle`: the thrust curve's expo e, 0..=1; full
     /// speed · √((1 − e)·t + e·t²) at throttle t.
-    #[arg(long, default_value_t = defaults::THRUST_EXPO, requires = "motor")]
-    thrust_expo: f64,
+    /// (default 0.65, ArduPilot's `MOT_THST_EXPO` default).
+    #[arg(long)]
+    thrust_expo: Option<f64>,
     /// Supply voltage reported in esc.Status, V (0..=100).
     #[arg(long, default_value_t = defaults::SUPPLY_VOLTAGE_V)]
     supply_voltage_v: f32,
@@ -137,10 +138,15 @@ pub fn execute(args: EscSimArgs) -> Result<(), Failure> {
     setup.state_file = args.state;
     setup.status_rate_hz = args.status_rate_hz;
     setup.command_timeout_ms = args.command_timeout_ms;
-    setup.motor_response = match args.motor {
-        MotorArg::Speed => MotorResponse::Speed,
-        MotorArg::Throttle => MotorResponse::Throttle {
-            thrust_expo: args.thrust_expo,
+    setup.motor_response = match (args.motor, args.thrust_expo) {
+        (MotorArg::Speed, None) => MotorResponse::Speed,
+        (MotorArg::Speed, Some(_)) => {
+            return Err(Failure::input(anyhow::anyhow!(
+                "--thrust-expo applies with --motor throttle only (a speed-following motor has no thrust curve)"
+            )));
+        }
+        (MotorArg::Throttle, expo) => MotorResponse::Throttle {
+            thrust_expo: expo.unwrap_or(defaults::THRUST_EXPO),
         },
     };
     setup.supply_voltage_v = args.supply_voltage_v;

@@ -144,7 +144,7 @@ pub fn execute(args: EscTestArgs) -> Result<(), Failure> {
         direction: if measured.negative > 0 {
             "reverse (negative rpm)"
         } else {
-            "not reported (the ESC reports rpm without a sign): check it by eye"
+            "forward, or not reported (an ESC that reports rpm without a sign): check it by eye"
         },
         others,
         interrupted: matches!(ended, Ended::Interrupted(_)),

@@ -17,8 +17,9 @@ pub mod sim;
 
 use std::path::Path;
 
-use esc_bridge::bus_node::quadrig_node;
+use esc_bridge::bus_node::{AllocatorSetup, default_allocation_table, load_table, quadrig_node};
 use esc_bridge::dronecan::NodeId;
+use esc_bridge::dronecan::node::DEFAULT_DISCOVERY_US;
 use esc_bridge::dronecan::node::OwnNode;
 use indicatif::{ProgressBar, ProgressStyle};
 use rig::metrics::RunMetrics;
@@ -31,6 +32,25 @@ use crate::cli::Failure;
 /// named `org.quadrig.<tool>`, with a unique ID stable on this machine.
 pub fn own_node(node_id: NodeId, tool: &str) -> Result<OwnNode, Failure> {
     quadrig_node(node_id, tool).map_err(Failure::input)
+}
+
+/// The allocation server of a bench tool: off with `--no-allocator`,
+/// else on the table given or the interface's default one.
+pub fn allocator_setup(
+    interface: &str,
+    no_allocator: bool,
+    table: Option<&Path>,
+) -> Result<Option<AllocatorSetup>, Failure> {
+    if no_allocator {
+        return Ok(None);
+    }
+    let path = table.map_or_else(|| default_allocation_table(interface), Path::to_path_buf);
+    let table = load_table(&path).map_err(Failure::input)?;
+    Ok(Some(AllocatorSetup {
+        table,
+        path,
+        discovery_us: DEFAULT_DISCOVERY_US,
+    }))
 }
 
 /// Microseconds since the first call: the bench node's clock.

@@ -430,6 +430,12 @@ pub fn launch(options: LaunchOptions<'_>) -> Result<RunOutcome, LaunchError> {
         .map(|can| can.can.to_setup())
         .transpose()?
         .flatten();
+    // The bridge's spool-up before tick 0 (realtime on CAN): its length,
+    // from the same resolved setup the bridge gets.
+    let spool_up_sim_us = can_setup
+        .as_ref()
+        .and_then(|can| run.scenario.esc_setup(Some(can.clone())).spool_up())
+        .map(|timing| timing.total_us);
     let config = ipc::rig_config(&run.plan.rig_id)?;
     // Held until this function returns, after every child is reaped.
     let _rig_lock = lock_rig(&run.plan.rig_id)?;
@@ -509,6 +515,7 @@ pub fn launch(options: LaunchOptions<'_>) -> Result<RunOutcome, LaunchError> {
         &wakers,
         &mut processes,
         options,
+        spool_up_sim_us,
     );
     let last_tick = recorder.next_tick;
     stop_and_reap(&control, &wakers, &mut processes, last_tick);

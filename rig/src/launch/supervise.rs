@@ -47,16 +47,17 @@ pub(super) fn supervise(
     wakers: &[ipc::Waker],
     processes: &mut [Process],
     mut options: LaunchOptions<'_>,
+    spool_up_sim_us: Option<u64>,
 ) -> Result<RunOutcome, LaunchError> {
     let ticks = run.scenario.ticks();
 
     await_ready(run, health, inbox, processes, options.ready_timeout)?;
     // Realtime on CAN ESCs: the bridge spools the motors up from rest
     // before tick 0, which is released that much later.
-    let spool_up = match (run.plan.mode, options.can.is_some()) {
-        (RunMode::Realtime, true) => Duration::from_nanos(
-            (esc_bridge::bridge::SPOOL_UP_US as f64 * 1000.0 * run.plan.period_ns as f64
-                / rig_msgs::TICK_PERIOD_NS as f64) as u64,
+    let spool_up = match (run.plan.mode, spool_up_sim_us) {
+        (RunMode::Realtime, Some(sim_us)) => Duration::from_nanos(
+            (sim_us as f64 * 1000.0 * run.plan.period_ns as f64 / rig_msgs::TICK_PERIOD_NS as f64)
+                as u64,
         ),
         _ => Duration::ZERO,
     };

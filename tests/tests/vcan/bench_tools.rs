@@ -20,7 +20,9 @@ use rig_tests::{remove_rig_files, rig_binary, rig_run, scenario_path, scratch_di
 use serde_json::Value;
 
 use crate::node_services::{Reaped, wait_for_line};
-use crate::{Capture, VM_PERIOD_US, census, interface, require_bus, serial};
+use crate::{
+    Capture, VM_PERIOD_US, assert_flies_as_in_process, census, interface, require_bus, serial,
+};
 
 /// Our tools' node ID (`--node-id` default).
 const TOOL_NODE_ID: u8 = 127;
@@ -257,6 +259,30 @@ fn issue_15_esc_calibrate_recovers_the_emulated_curve_and_a_run_flies_through_it
         assert!(text(&output).contains(&named), "{named}: {}", text(&output));
     }
     assert!(text(&output).contains("calibrate it (rig esc-calibrate)"));
+    // A calibration measured on other ESCs (index 0's unique ID changed)
+    // is refused before anything is armed.
+    let elsewhere = dir.join("elsewhere.toml");
+    let contents = std::fs::read_to_string(&file).unwrap();
+    let first_id = &calibration.esc[0].unique_id;
+    assert_eq!(first_id.len(), 32, "{first_id}");
+    std::fs::write(
+        &elsewhere,
+        contents.replacen(first_id.as_str(), &"0".repeat(32), 1),
+    )
+    .unwrap();
+    let elsewhere_id = rig_tests::unique_rig_id("vcan_elsewhere");
+    let mut args = run_args(&["--emulated-escs"]);
+    let at = args.iter().position(|arg| arg == file_arg).unwrap();
+    args[at] = elsewhere.to_str().unwrap().to_string();
+    let args: Vec<&str> = args.iter().map(String::as_str).collect();
+    let output = rig_run(&scenario, &dir.join("elsewhere"), &elsewhere_id, &args);
+    remove_rig_files(&elsewhere_id);
+    assert_eq!(output.status.code(), Some(4), "{}", text(&output));
+    assert!(
+        text(&output).contains("motor 1's ESC index 0 is on node 20 (unique ID "),
+        "{}",
+        text(&output)
+    );
     // The run through the calibration flies as the in-process one does.
     sim_telemetry(&scenario, &dir.join("sim"), &["--duration-s", "6"]);
     let rig_id = rig_tests::unique_rig_id("vcan_calibrated");
@@ -266,20 +292,8 @@ fn issue_15_esc_calibrate_recovers_the_emulated_curve_and_a_run_flies_through_it
     let output = rig_run(&scenario, &out, &rig_id, &args);
     remove_rig_files(&rig_id);
     assert!(output.status.success(), "{}", text(&output));
-    let metrics = |dir: &Path| -> Value {
-        serde_json::from_str(&std::fs::read_to_string(dir.join("metrics.json")).unwrap()).unwrap()
-    };
-    let (realtime, reference) = (metrics(&out), metrics(&dir.join("sim")));
-    assert!(realtime["touchdown"].is_null(), "{}", realtime["touchdown"]);
-    // The limits of the realtime vcan runs on speed-following ESCs.
-    for axis in ["x", "y", "z"] {
-        let got = realtime[axis]["rmse_m"].as_f64().unwrap();
-        let lockstep = reference[axis]["rmse_m"].as_f64().unwrap();
-        eprintln!("calibrated: {axis} RMSE {got:.4} m, in-process {lockstep:.4} m");
-        assert!(
-            (got - lockstep).abs() < 0.2,
-            "{axis} RMSE {got} m through the calibration (in-process: {lockstep} m)"
-        );
-    }
+    // Within 2 cm: a curve off by 7 % (the uncalibrated linear command)
+    // would not pass the spool-up, and this run measured 0.2 mm.
+    assert_flies_as_in_process(&out, &dir.join("sim"), "calibrated", 0.02);
     let _ = std::fs::remove_dir_all(dir);
 }
