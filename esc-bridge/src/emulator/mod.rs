@@ -281,6 +281,16 @@ impl EscEmulator {
         !self.config.require_arming || (self.safety_off && self.armed)
     }
 
+    /// A command (RawCommand, or RPMCommand when `rpm`) was stored at
+    /// `tick`: it restarts the timeout.
+    fn took_command(&mut self, tick: u64, rpm: bool) -> Event {
+        self.rpm_mode = rpm;
+        self.command_tick = Some(tick);
+        self.timed_out = false;
+        self.stats.commands += 1;
+        Event::Command
+    }
+
     /// Takes in one frame received at motor tick `tick` (`now_us` for the
     /// reassembly timeout).
     pub fn accept(&mut self, received: &Received, tick: u64, now_us: u64) -> Event {
@@ -303,11 +313,7 @@ impl EscEmulator {
                     let slots = command.commands();
                     self.command_len = slots.len().min(self.command.len());
                     self.command[..self.command_len].copy_from_slice(&slots[..self.command_len]);
-                    self.rpm_mode = false;
-                    self.command_tick = Some(tick);
-                    self.timed_out = false;
-                    self.stats.commands += 1;
-                    Event::Command
+                    self.took_command(tick, false)
                 }
                 Err(_) => {
                     self.stats.rejected_frames += 1;
@@ -319,11 +325,7 @@ impl EscEmulator {
                     let slots = command.rpm();
                     self.command_len = slots.len().min(self.rpm.len());
                     self.rpm[..self.command_len].copy_from_slice(&slots[..self.command_len]);
-                    self.rpm_mode = true;
-                    self.command_tick = Some(tick);
-                    self.timed_out = false;
-                    self.stats.commands += 1;
-                    Event::Command
+                    self.took_command(tick, true)
                 }
                 Err(_) => {
                     self.stats.rejected_frames += 1;

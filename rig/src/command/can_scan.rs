@@ -12,8 +12,8 @@ use std::path::PathBuf;
 
 use anyhow::Context as _;
 use esc_bridge::bus_node::{BusEvent, BusNode};
+use esc_bridge::dronecan::NodeId;
 use esc_bridge::dronecan::node::{AllocatorEvent, Census, CensusReport, HexId};
-use esc_bridge::dronecan::{GetNodeInfoRequest, NodeId};
 use esc_bridge::socketcan_bus::{InterfaceState, SocketCanBus, interface_state};
 use serde::Serialize;
 
@@ -151,14 +151,9 @@ pub fn execute(args: CanScanArgs) -> Result<(), Failure> {
                 }
             }
         }
-        let now_us = node.now_us();
-        for destination in census.due_requests(now_us) {
-            let transfer_id = node
-                .request(destination, &GetNodeInfoRequest)
-                .context("cannot ask GetNodeInfo")
-                .map_err(failed)?;
-            census.sent(destination, transfer_id, now_us);
-        }
+        super::ask_node_info(&mut node, &mut census)
+            .context("cannot ask GetNodeInfo")
+            .map_err(failed)?;
     }
     let report = ScanReport {
         interface: args.interface.clone(),

@@ -11,7 +11,7 @@ use esc_bridge::bridge::{ARMING_PRIORITY, COMMAND_PRIORITY};
 use esc_bridge::bus_node::{BusEvent, BusNode};
 use esc_bridge::dronecan::node::{AllocatorEvent, Census, CensusReport, HexId};
 use esc_bridge::dronecan::{
-    ArmingStatus, EscStatus, GetNodeInfoRequest, Message as _, NodeId, Port, Priority, SafetyState,
+    ArmingStatus, EscStatus, Message as _, NodeId, Port, Priority, SafetyState,
 };
 use esc_bridge::motor_drive::{DriveStep, MotorDrive};
 use esc_bridge::socketcan_bus::SocketCanBus;
@@ -112,14 +112,9 @@ pub fn listen(node: &mut Node, listen_us: u64, tool: &str) -> Result<CensusRepor
                 ),
             }
         }
-        let now_us = node.now_us();
-        for destination in census.due_requests(now_us) {
-            let transfer_id = node
-                .request(destination, &GetNodeInfoRequest)
-                .context("cannot ask GetNodeInfo")
-                .map_err(failed)?;
-            census.sent(destination, transfer_id, now_us);
-        }
+        super::ask_node_info(node, &mut census)
+            .context("cannot ask GetNodeInfo")
+            .map_err(failed)?;
     }
 }
 

@@ -17,10 +17,15 @@ pub mod sim;
 
 use std::path::Path;
 
-use esc_bridge::bus_node::{AllocatorSetup, default_allocation_table, load_table, quadrig_node};
+use esc_bridge::bus_node::{
+    AllocatorSetup, BusNode, BusNodeError, default_allocation_table, load_table, quadrig_node,
+};
+use esc_bridge::dronecan::GetNodeInfoRequest;
 use esc_bridge::dronecan::NodeId;
+use esc_bridge::dronecan::node::Census;
 use esc_bridge::dronecan::node::DEFAULT_DISCOVERY_US;
 use esc_bridge::dronecan::node::OwnNode;
+use esc_bridge::link::CanBus;
 use indicatif::{ProgressBar, ProgressStyle};
 use rig::metrics::RunMetrics;
 use rig::rerun::{RerunSession, RerunSink};
@@ -51,6 +56,19 @@ pub fn allocator_setup(
         path,
         discovery_us: DEFAULT_DISCOVERY_US,
     }))
+}
+
+/// Asks GetNodeInfo of every node the census wants to know more about.
+pub fn ask_node_info<B: CanBus, C: FnMut() -> u64>(
+    node: &mut BusNode<B, C>,
+    census: &mut Census,
+) -> Result<(), BusNodeError> {
+    let now_us = node.now_us();
+    for destination in census.due_requests(now_us) {
+        let transfer_id = node.request(destination, &GetNodeInfoRequest)?;
+        census.sent(destination, transfer_id, now_us);
+    }
+    Ok(())
 }
 
 /// Microseconds since the first call: the bench node's clock.
