@@ -313,7 +313,7 @@ fn an_esc_that_stops_reporting_goes_stale_then_offline_naming_its_motor() {
             emulator.accept(&received, tick, tick * 1000);
         }
         emulator
-            .step(tick, &mut |frame: &CanFrame| {
+            .step(tick, tick * 1000, &mut |frame: &CanFrame| {
                 let from_esc_2 = frame.id() & 0x7F == 22;
                 if !(from_esc_2 && tick > 100) {
                     esc_end.send(frame).expect("send");
@@ -369,7 +369,9 @@ fn the_emulator_holds_a_command_for_the_timeout_then_stops() {
     assert!(emulator.is_armed(), "SafetyState + ArmingStatus came first");
     let mut speed_at = Vec::new();
     for tick in 0..600 {
-        emulator.step(tick, &mut |_: &CanFrame| {}).expect("step");
+        emulator
+            .step(tick, tick * 1000, &mut |_: &CanFrame| {})
+            .expect("step");
         speed_at.push(emulator.mean_speeds_rad_s().next().expect("esc"));
     }
     // Running towards 800 rad/s until 200 ticks, then spinning down to 0.
@@ -457,7 +459,7 @@ fn run_until_stopped(
             emulator.accept(&received, tick, tick * 1000);
         }
         emulator
-            .step(tick, &mut |frame: &CanFrame| {
+            .step(tick, tick * 1000, &mut |frame: &CanFrame| {
                 esc_end.send(frame).expect("send")
             })
             .expect("step");
@@ -654,7 +656,9 @@ fn the_stop_sequence_holds_zero_then_disarms_the_emulated_escs_and_nothing_spins
         while let Some(received) = esc_end.receive(Duration::ZERO).expect("rx") {
             emulator.accept(&received, tick, tick * 1000);
         }
-        emulator.step(tick, &mut |_: &CanFrame| {}).expect("step");
+        emulator
+            .step(tick, tick * 1000, &mut |_: &CanFrame| {})
+            .expect("step");
     };
     let armed: Vec<CanFrame> = bridge.arm_frames().expect("arm").iter().copied().collect();
     deliver(&mut emulator, &armed, 0);
@@ -736,7 +740,7 @@ fn status_extended_reaches_the_feedback_in_realtime() {
             emulator.accept(&received, tick, tick * 1000);
         }
         emulator
-            .step(tick, &mut |frame: &CanFrame| {
+            .step(tick, tick * 1000, &mut |frame: &CanFrame| {
                 esc_end.send(frame).expect("send")
             })
             .expect("step");

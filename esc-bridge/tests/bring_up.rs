@@ -118,7 +118,7 @@ fn bench_clock(
         }
         if now_us.is_multiple_of(1000) {
             let tick = now_us / 1000;
-            emulator.step(tick, &mut |f| out.push(*f)).unwrap();
+            emulator.step(tick, now_us, &mut |f| out.push(*f)).unwrap();
             if let Some(transmitter) = commander.as_mut()
                 && tick.is_multiple_of(10)
             {

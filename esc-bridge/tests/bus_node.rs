@@ -107,7 +107,9 @@ fn the_census_finds_every_emulated_esc_with_its_info_and_rate() {
                 our_status += 1;
             }
         }
-        emulator.step(tick, &mut |f| outgoing.push(*f)).unwrap();
+        emulator
+            .step(tick, tick * 1000, &mut |f| outgoing.push(*f))
+            .unwrap();
         for frame in &outgoing {
             theirs.send(frame).unwrap();
         }

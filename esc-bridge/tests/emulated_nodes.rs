@@ -57,7 +57,9 @@ fn tick(emulator: &mut EscEmulator, tick: u64, incoming: &[CanFrame]) -> Vec<Can
             emulator.accept(&Received::Frame(*frame), tick, tick * 1000);
         }
     }
-    emulator.step(tick, &mut |f| out.push(*f)).unwrap();
+    emulator
+        .step(tick, tick * 1000, &mut |f| out.push(*f))
+        .unwrap();
     out
 }
 
@@ -94,12 +96,13 @@ fn arm_and_command(controller: &mut Transmitter) -> Vec<CanFrame> {
     frames
 }
 
-#[test]
-fn an_esc_out_of_the_box_asks_for_an_id_and_ignores_commands_until_it_has_one() {
-    let mut emulator = EscEmulator::new(config(true, Vec::new())).unwrap();
-    assert!(emulator.nodes().all(|(_, node, _)| node.is_none()));
-    let (ours, mut theirs) = LoopbackBus::pair();
-    let time = Rc::new(Cell::new(0u64));
+/// Our allocator (node 127) on `bus`, its clock `time` (µs) plus 10 µs a
+/// read, its table in `table_path`.
+fn allocator_node(
+    bus: LoopbackBus,
+    time: &Rc<Cell<u64>>,
+    table_path: &std::path::Path,
+) -> BusNode<LoopbackBus, impl FnMut() -> u64 + use<>> {
     let reader = time.clone();
     let clock = move || {
         reader.set(reader.get() + 10);
@@ -111,14 +114,29 @@ fn an_esc_out_of_the_box_asks_for_an_id_and_ignores_commands_until_it_has_one() 
         name: BoundedBytes::new(b"org.quadrig.test").unwrap(),
         software_version: SoftwareVersion::default(),
     };
-    let table_path =
-        std::env::temp_dir().join(format!("quadrig-emulated-{}.txt", std::process::id()));
     let setup = AllocatorSetup {
         table: AllocationTable::default(),
-        path: table_path.clone(),
+        path: table_path.to_path_buf(),
         discovery_us: 0,
     };
-    let mut node = BusNode::new(ours, clock, own, Some(setup));
+    BusNode::new(bus, clock, own, Some(setup))
+}
+
+fn temp_table(name: &str) -> std::path::PathBuf {
+    std::env::temp_dir().join(format!(
+        "quadrig-emulated-{name}-{}.txt",
+        std::process::id()
+    ))
+}
+
+#[test]
+fn an_esc_out_of_the_box_asks_for_an_id_and_ignores_commands_until_it_has_one() {
+    let mut emulator = EscEmulator::new(config(true, Vec::new())).unwrap();
+    assert!(emulator.nodes().all(|(_, node, _)| node.is_none()));
+    let (ours, mut theirs) = LoopbackBus::pair();
+    let time = Rc::new(Cell::new(0u64));
+    let table_path = temp_table("out-of-the-box");
+    let mut node = allocator_node(ours, &time, &table_path);
     let mut controller = Transmitter::new(id(10));
     let mut status_receiver = Receiver::new(&[(EscStatus::DATA_TYPE_ID, EscStatus::SIGNATURE)]);
     let (mut named_before_grant, mut statuses) = (0, Vec::new());
@@ -166,6 +184,62 @@ fn an_esc_out_of_the_box_asks_for_an_id_and_ignores_commands_until_it_has_one() 
     let unique: Vec<[u8; 16]> = emulator.nodes().map(|(unique, _, _)| *unique).collect();
     assert_eq!(unique, [emulated_unique_id(20), emulated_unique_id(21)]);
     let _ = std::fs::remove_file(table_path);
+}
+
+/// Emulated ESCs on a clock `slowdown` times slower than the wall (one tick
+/// per `slowdown` ms, as `esc-sim --period-us` does for the VM), against
+/// our allocator on the wall clock: the wall time, ms, until both have an
+/// ID, if within 10 s.
+fn allocation_ms_on_slowed_clock(slowdown: u64) -> Option<u64> {
+    let mut emulator = EscEmulator::new(config(true, Vec::new())).unwrap();
+    let (ours, mut theirs) = LoopbackBus::pair();
+    let time = Rc::new(Cell::new(0u64));
+    let table_path = temp_table(&format!("slowed-{slowdown}"));
+    let mut node = allocator_node(ours, &time, &table_path);
+    let mut incoming = Vec::new();
+    let mut granted = None;
+    for ms in 0..10_000u64 {
+        time.set(ms * 1000);
+        if ms.is_multiple_of(slowdown) {
+            let tick = ms / slowdown;
+            let mut out = Vec::new();
+            for frame in std::mem::take(&mut incoming) {
+                emulator.accept(&Received::Frame(frame), tick, ms * 1000);
+            }
+            emulator
+                .step(tick, ms * 1000, &mut |f| out.push(*f))
+                .unwrap();
+            for frame in &out {
+                theirs.send(frame).unwrap();
+            }
+        }
+        let until = node.now_us() + 1000;
+        while node.next_transfer(until).unwrap().is_some() {}
+        while let Some(Received::Frame(frame)) = theirs.receive(Default::default()).unwrap() {
+            incoming.push(frame);
+        }
+        if emulator.nodes().all(|(_, node, _)| node.is_some()) {
+            granted = Some(ms);
+            break;
+        }
+    }
+    let _ = std::fs::remove_file(table_path);
+    granted
+}
+
+#[test]
+fn allocation_follows_the_wall_clock_when_the_motors_follow_a_slowed_one() {
+    // The allocator forgets a stage that does not follow within 500 ms of
+    // its wall time; the requests are timed on the wall clock, so ESCs on
+    // the VM's five-times slower clock get their IDs as fast as at real
+    // time: within the spec's worst case of a few request periods.
+    for slowdown in [1, 5] {
+        let ms = allocation_ms_on_slowed_clock(slowdown);
+        assert!(
+            ms.is_some_and(|ms| ms < 5000),
+            "slowed {slowdown}×: {ms:?} ms"
+        );
+    }
 }
 
 /// Sends a request to emulated node 20 and returns its decoded answer.

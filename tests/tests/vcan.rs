@@ -105,11 +105,24 @@ struct Capture {
 
 impl Capture {
     fn start(path: &Path) -> Self {
+        Self::of(path, interface())
+    }
+
+    /// Only the frames node `node` sends (a kernel filter on the CAN id's
+    /// low 7 bits, which [`MARKER_ID`] also passes for node 127): the
+    /// capture of one tool on a bus whose ESCs keep reporting.
+    fn of_node(path: &Path, node: u8) -> Self {
+        assert_eq!(MARKER_ID & 0x7F, u32::from(node), "the marker must pass");
+        Self::of(path, format!("{},{node:08X}:0000007F", interface()))
+    }
+
+    /// candump on `spec` (`<interface>[,filter]`).
+    fn of(path: &Path, spec: String) -> Self {
         let file = std::fs::File::create(path).unwrap();
         let child = Command::new("candump")
             // A big socket buffer, and drop monitoring: a candump that fell
             // behind says so instead of silently missing frames.
-            .args(["-L", "-d", "-r", "16777216", &interface()])
+            .args(["-L", "-d", "-r", "16777216", &spec])
             .stdout(Stdio::from(file))
             .stderr(Stdio::null())
             .spawn()

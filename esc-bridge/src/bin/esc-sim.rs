@@ -305,7 +305,7 @@ fn run(
             }
             let now_tick = wall_tick();
             while next_step_tick <= now_tick {
-                emulator.step(next_step_tick, &mut sender(bus))?;
+                emulator.step(next_step_tick, now_us(), &mut sender(bus))?;
                 next_step_tick += 1;
             }
         } else {

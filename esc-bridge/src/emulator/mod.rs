@@ -354,12 +354,10 @@ impl EscEmulator {
             },
             Some(Allocation::DATA_TYPE_ID) => match Allocation::decode(payload) {
                 Ok(message) => {
-                    // The allocatee runs on the motors' clock (emulated
-                    // ticks), as `step` polls it; `now_us` is the
-                    // reassembly's wall clock.
+                    // The allocatee runs on the wall clock, as `step`
+                    // polls it: see there.
                     for esc in &mut self.escs {
-                        esc.node
-                            .on_allocation(&message, transfer.source(), tick * 1000);
+                        esc.node.on_allocation(&message, transfer.source(), now_us);
                     }
                     Event::None
                 }
@@ -465,14 +463,21 @@ impl EscEmulator {
     /// One tick of wall time at tick `tick`: apply the timeout, advance the
     /// motors with the latest command, send the Status of every ESC whose
     /// turn it is and NodeStatus once a second.
+    ///
+    /// `now_us` is the wall clock, which times the dynamic node ID
+    /// allocation requests even when the ticks follow a slowed clock: the
+    /// allocator on the other side forgets a stage that does not follow
+    /// within its own 500 ms of wall time, so an allocatee on a clock five
+    /// times slower would never finish. A real ESC's firmware times it on
+    /// its own clock, which is the wall clock.
     pub fn step(
         &mut self,
         tick: u64,
+        now_us: u64,
         out: &mut impl FnMut(&CanFrame),
     ) -> Result<(), crate::dronecan::EncodeError> {
         self.check_timeout(tick);
         self.advance_motors();
-        let now_us = tick * 1000;
         for esc in &mut self.escs {
             esc.node.poll_allocation(now_us, out)?;
         }

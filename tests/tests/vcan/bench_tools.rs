@@ -1,14 +1,17 @@
-//! The bench tools that drive motors, on emulated throttle-driven ESCs
+//! The bench path of the README's "Bringing up real ESCs", end to end on
+//! one set of emulated ESCs taken out of the box: throttle-driven
 //! (`esc-sim --motor throttle`, whose steady speed is ω_max·√((1 − e)·t +
-//! e·t²)): `rig esc-test` spins exactly the chosen ESC and stops like a run,
-//! as candump sees it; `rig esc-calibrate` recovers the emulator's curve
-//! within 2 %; and `rig run` flies hover-pulse on those ESCs through the
-//! calibration.
+//! e·t²)), without node IDs, all at ESC index 0, on the VM's slowed clock
+//! (their allocation requests keep wall time, as firmware's do).
 //!
-//! The ESCs out of the box getting their IDs and indices (steps 1–3 of the
-//! bench path) are `node_services`' bring-up test: allocation on a slowed
-//! clock would take minutes in the VM, so these steps (4–6) use ESCs with
-//! static IDs on the slowed clock the run needs.
+//! 1. Four such ESCs start.
+//! 2. `rig can-scan` gives them IDs and lists them.
+//! 3. `rig can-param` sets their indices.
+//! 4. `rig esc-test` spins exactly the chosen ESC and stops like a run, as
+//!    candump sees it.
+//! 5. `rig esc-calibrate` recovers the emulator's curve within 2 %.
+//! 6. `rig run` refuses the runs it must refuse, then flies hover-pulse on
+//!    them through the calibration as the in-process run does.
 
 use std::path::Path;
 use std::process::{Command, Output, Stdio};
@@ -19,7 +22,7 @@ use esc_bridge::sim::RAW_COMMAND_MAX;
 use rig_tests::{remove_rig_files, rig_binary, rig_run, scenario_path, scratch_dir, sim_telemetry};
 use serde_json::Value;
 
-use crate::node_services::{Reaped, wait_for_line};
+use crate::node_services::{Reaped, Scan, hex, wait_for_line};
 use crate::{
     Capture, VM_PERIOD_US, assert_flies_as_in_process, census, interface, require_bus, serial,
 };
@@ -37,16 +40,24 @@ fn emulated_speed(throttle: f64) -> f64 {
     MAX_SPEED_RAD_S * ((1.0 - THRUST_EXPO) * throttle + THRUST_EXPO * throttle * throttle).sqrt()
 }
 
-/// Four throttle-driven ESCs, node IDs 20..=23, indices 0..=3, on the VM's
-/// slowed clock, telemetry at AP_Periph's 50 Hz (of emulated time).
-fn start_throttle_escs(dir: &Path) -> Reaped {
+/// The first ESC's serial: the unique IDs are those of serials 30..=33.
+const FIRST_SERIAL: u8 = 30;
+
+/// Four throttle-driven ESCs out of the box (no node ID, index 0), their
+/// parameters kept in `dir/state.toml`, on the VM's slowed clock,
+/// telemetry at AP_Periph's 50 Hz (of emulated time).
+fn start_escs_out_of_the_box(dir: &Path) -> Reaped {
     let log = dir.join("esc-sim.log");
+    let state = dir.join("state.toml");
     let mut child = Command::new(rig_binary())
         .args(["esc-sim", scenario_path("hover-pulse").to_str().unwrap()])
         .args(["--can", &interface(), "--mode", "realtime"])
         .args(["--period-us", &VM_PERIOD_US.to_string()])
         .args(["--motor", "throttle", "--status-rate-hz", "50"])
-        .args(["--duration-s", "400", "--out", dir.to_str().unwrap()])
+        .args(["--node-id", "dynamic", "--escs", "4"])
+        .args(["--serial", &FIRST_SERIAL.to_string()])
+        .args(["--state", state.to_str().unwrap()])
+        .args(["--duration-s", "900", "--out", dir.to_str().unwrap()])
         .stderr(Stdio::from(std::fs::File::create(&log).unwrap()))
         .spawn()
         .unwrap();
@@ -68,12 +79,33 @@ fn text(output: &Output) -> String {
 }
 
 #[test]
-fn issue_15_esc_test_spins_exactly_the_chosen_esc_and_stops_like_a_run() {
+fn issue_15_bench_path_from_the_box_to_a_first_flight() {
     let _serial = serial();
     require_bus();
-    let dir = scratch_dir("vcan-esc-test");
+    let dir = scratch_dir("vcan-bench-path");
+    refused_before_the_bus();
+    // 1. Four ESCs out of the box.
+    let escs = start_escs_out_of_the_box(&dir);
+    // 2. The census gives them IDs and lists them.
+    let ids = census_allocates_and_lists(&dir);
+    // 3. Each gets its index, saved.
+    set_indices(&dir, &ids);
+    // 4. The motor test spins index 2 alone.
+    esc_test_spins_only(&dir, 2, ids[2]);
+    // 5. The calibration recovers each ESC's curve.
+    let file = dir.join("esc-calibration.toml");
+    let calibration = calibrate(&file, &ids);
+    // 6. A first flight through it.
+    fly_through(&dir, &file, &calibration, &ids);
+    drop(escs);
+    let _ = std::fs::remove_dir_all(dir);
+}
+
+/// What the motor tools refuse before they touch the bus: a high throttle
+/// without the propellers confirmed off, a calibration without the frame
+/// confirmed clamped.
+fn refused_before_the_bus() {
     let iface = interface();
-    // High throttle without the confirmation: refused before the bus.
     let output = rig(&[
         "esc-test",
         &iface,
@@ -88,13 +120,114 @@ fn issue_15_esc_test_spins_exactly_the_chosen_esc_and_stops_like_a_run() {
         "{}",
         text(&output)
     );
-    let escs = start_throttle_escs(&dir);
-    let capture = Capture::start(&dir.join("candump.log"));
+    let output = rig(&["esc-calibrate", &iface, "--max-throttle-pct", "50"]);
+    assert_eq!(output.status.code(), Some(2), "{}", text(&output));
+    assert!(text(&output).contains("confirm the frame is clamped down"));
+}
+
+/// Step 2: `rig can-scan` (its allocator on, the table in `dir`) gives the
+/// four ESCs the IDs 125 down to 122 and lists each at index 0. Returns
+/// the node ID of each ESC, in serial order.
+fn census_allocates_and_lists(dir: &Path) -> Vec<u8> {
+    let table = dir.join("allocation.txt");
+    // Allocation takes a few seconds of wall time, then a node is listed
+    // with its next NodeStatus, once a second of the ESCs' slowed time.
+    let report = Scan::start(
+        dir,
+        "can-scan",
+        &[
+            "--duration-s",
+            "16",
+            "--allocation-table",
+            table.to_str().unwrap(),
+        ],
+    )
+    .report();
+    let mut ids = Vec::new();
+    for serial in FIRST_SERIAL..FIRST_SERIAL + 4 {
+        let unique_id = hex(esc_bridge::emulator::emulated_unique_id(serial));
+        let node = report["nodes"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .find(|node| node["unique_id"] == unique_id.as_str())
+            .unwrap_or_else(|| panic!("no node with unique ID {unique_id}: {report:#}"));
+        let indices: Vec<u64> = node["escs"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .map(|esc| esc["esc_index"].as_u64().unwrap())
+            .collect();
+        assert_eq!(
+            indices,
+            [0],
+            "out of the box every ESC is index 0: {node:#}"
+        );
+        ids.push(u8::try_from(node["node_id"].as_u64().unwrap()).unwrap());
+    }
+    let mut sorted = ids.clone();
+    sorted.sort_unstable();
+    assert_eq!(sorted, [122, 123, 124, 125], "{report:#}");
+    let granted = report["granted"].as_array().unwrap();
+    assert_eq!(granted.len(), 4, "{report:#}");
+    ids
+}
+
+/// Step 3: `rig can-param` gives ESC i (serial order) index i, saved on
+/// the node; a listing names every parameter; a value of the wrong type is
+/// refused.
+fn set_indices(dir: &Path, ids: &[u8]) {
+    let iface = interface();
+    for (i, node_id) in ids.iter().enumerate() {
+        let node = node_id.to_string();
+        let value = i.to_string();
+        let output = rig(&["can-param", &iface, &node, "ESC_NUMBER", &value]);
+        assert!(output.status.success(), "{}", text(&output));
+        let stdout = String::from_utf8_lossy(&output.stdout);
+        assert!(
+            stdout.starts_with(&format!("ESC_NUMBER = {i}  (default 0, 0..=19)")),
+            "{stdout}"
+        );
+        assert!(
+            stdout.contains(&format!("saved on node {node_id}")),
+            "{stdout}"
+        );
+    }
+    let state = std::fs::read_to_string(dir.join("state.toml")).unwrap();
+    for i in 0..ids.len() {
+        assert!(state.contains(&format!("esc_index = {i}")), "{state}");
+    }
+    let output = rig(&["can-param", &iface, &ids[0].to_string()]);
+    let listing = String::from_utf8_lossy(&output.stdout);
+    for name in ["CAN_NODE = 0", "ESC_NUMBER = 0", "ESC_REVERSE = 0"] {
+        assert!(listing.contains(name), "{listing}");
+    }
+    let output = rig(&[
+        "can-param",
+        &iface,
+        &ids[1].to_string(),
+        "ESC_NUMBER",
+        "one",
+    ]);
+    assert_eq!(output.status.code(), Some(2), "{}", text(&output));
+    assert!(
+        text(&output).contains("ESC_NUMBER is an integer; `one` is not one"),
+        "{}",
+        text(&output)
+    );
+}
+
+/// Step 4: `rig esc-test` spins index `index` (on node `node_id`) at 10 %
+/// to the emulator's steady speed there, no other ESC turns, and candump
+/// sees only that slot commanded, then zeros for 300 ms and the disarm.
+fn esc_test_spins_only(dir: &Path, index: usize, node_id: u8) {
+    // Only our tool's frames: the ESCs keep reporting after it ends.
+    let capture = Capture::of_node(&dir.join("candump.log"), TOOL_NODE_ID);
     let output = rig(&[
         "esc-test",
-        &iface,
+        &interface(),
         "--esc-index",
-        "2",
+        &index.to_string(),
         "--duration-s",
         "3",
         "--listen-s",
@@ -102,11 +235,9 @@ fn issue_15_esc_test_spins_exactly_the_chosen_esc_and_stops_like_a_run() {
         "--json",
     ]);
     assert!(output.status.success(), "{}", text(&output));
-    // The ESCs report until stopped: the capture ends once the bus is quiet.
-    drop(escs);
     let log = capture.finish();
     let report: Value = serde_json::from_slice(&output.stdout).unwrap();
-    assert_eq!(report["node_id"], 22, "{report:#}");
+    assert_eq!(report["node_id"], node_id, "{report:#}");
     assert_eq!(report["name"], "org.quadrig.esc-sim", "{report:#}");
     // 10 % of full scale, as RawCommand carries it; the emulated motor's
     // steady speed there, within an rpm's rounding and the slew's tail.
@@ -120,44 +251,41 @@ fn issue_15_esc_test_spins_exactly_the_chosen_esc_and_stops_like_a_run() {
     assert!(report["reports"].as_u64().unwrap() >= 5, "{report:#}");
     // Every other ESC was heard, and none turned.
     let others = report["others"].as_array().unwrap();
-    let indices: Vec<u64> = others
+    let indices: Vec<usize> = others
         .iter()
-        .map(|other| other["esc_index"].as_u64().unwrap())
+        .map(|other| other["esc_index"].as_u64().unwrap() as usize)
         .collect();
-    assert_eq!(indices, [0, 1, 3], "{report:#}");
+    let expected_others: Vec<usize> = (0..4).filter(|&other| other != index).collect();
+    assert_eq!(indices, expected_others, "{report:#}");
     for other in others {
         assert_eq!(other["max_rpm"], 0, "{report:#}");
     }
-    // On the bus: our RawCommands gave only slot 2 a throttle, never above
-    // 10 %, and ended in zeros for 300 ms, then disarm.
+    // On the bus: our RawCommands gave only slot `index` a throttle, never
+    // above 10 %, and ended in zeros for 300 ms, then disarm.
     let ours = census(&log.sent_by(TOOL_NODE_ID));
     assert!(ours.raw_commands.len() > 100, "{}", ours.raw_commands.len());
     for slots in &ours.raw_commands {
         assert_eq!(slots.len(), 4, "{slots:?}");
-        assert_eq!([slots[0], slots[1], slots[3]], [0, 0, 0], "{slots:?}");
-        assert!((0..=raw).contains(&slots[2]), "{slots:?}");
+        for (slot, &value) in slots.iter().enumerate() {
+            if slot == index {
+                assert!((0..=raw).contains(&value), "{slots:?}");
+            } else {
+                assert_eq!(value, 0, "{slots:?}");
+            }
+        }
     }
-    assert!(ours.raw_commands.iter().any(|slots| slots[2] == raw));
+    assert!(ours.raw_commands.iter().any(|slots| slots[index] == raw));
     let stopped = crate::stop::stop_seen(&ours, None);
     crate::stop::assert_stop_on_bus(&stopped, log.dropped(), "esc-test's end");
-    let _ = std::fs::remove_dir_all(dir);
 }
 
-#[test]
-fn issue_15_esc_calibrate_recovers_the_emulated_curve_and_a_run_flies_through_it() {
-    let _serial = serial();
-    require_bus();
-    let dir = scratch_dir("vcan-esc-calibrate");
-    let iface = interface();
-    let file = dir.join("esc-calibration.toml");
-    let file_arg = file.to_str().unwrap();
-    let output = rig(&["esc-calibrate", &iface, "--max-throttle-pct", "50"]);
-    assert_eq!(output.status.code(), Some(2), "{}", text(&output));
-    assert!(text(&output).contains("confirm the frame is clamped down"));
-    let _escs = start_throttle_escs(&dir);
+/// Step 5: `rig esc-calibrate` steps the four ESCs through 8 levels and
+/// writes `file`, whose curves are within 2 % of the emulator's from 5 %
+/// throttle up, each ESC named by its node ID.
+fn calibrate(file: &Path, ids: &[u8]) -> Calibration {
     let output = rig(&[
         "esc-calibrate",
-        &iface,
+        &interface(),
         "--secured",
         "--listen-s",
         LISTEN_S,
@@ -168,17 +296,16 @@ fn issue_15_esc_calibrate_recovers_the_emulated_curve_and_a_run_flies_through_it
         "--measure-s",
         "1.5",
         "--out",
-        file_arg,
+        file.to_str().unwrap(),
     ]);
     assert!(output.status.success(), "{}", text(&output));
     eprintln!("{}", String::from_utf8_lossy(&output.stdout));
-    let calibration = Calibration::load(&file).unwrap();
+    let calibration = Calibration::load(file).unwrap();
     let indices: Vec<u8> = calibration.esc.iter().map(|esc| esc.esc_index).collect();
     assert_eq!(indices, [0, 1, 2, 3]);
     for esc in &calibration.esc {
-        assert_eq!(esc.node_id, 20 + esc.esc_index);
+        assert_eq!(esc.node_id, ids[usize::from(esc.esc_index)]);
         assert_eq!(esc.points.len(), 8);
-        // Within 2 % of the emulator's curve from 5 % throttle up.
         for step in 5..=100 {
             let throttle = f64::from(step) / 100.0;
             let error = esc.curve.speed_rad_s(throttle) / emulated_speed(throttle) - 1.0;
@@ -190,6 +317,16 @@ fn issue_15_esc_calibrate_recovers_the_emulated_curve_and_a_run_flies_through_it
             );
         }
     }
+    calibration
+}
+
+/// Step 6: the runs a bench must refuse (a slowed clock on ESCs not
+/// declared emulated, no calibration on throttle-driven ESCs, a
+/// calibration of other ESCs), then the flight through `file`, which
+/// tracks as the in-process run does.
+fn fly_through(dir: &Path, file: &Path, calibration: &Calibration, ids: &[u8]) {
+    let iface = interface();
+    let file_arg = file.to_str().unwrap();
     // Real ESCs refuse a slowed clock; emulated ones say so explicitly.
     let scenario = scenario_path("hover-pulse");
     let period = VM_PERIOD_US.to_string();
@@ -262,7 +399,7 @@ fn issue_15_esc_calibrate_recovers_the_emulated_curve_and_a_run_flies_through_it
     // A calibration measured on other ESCs (index 0's unique ID changed)
     // is refused before anything is armed.
     let elsewhere = dir.join("elsewhere.toml");
-    let contents = std::fs::read_to_string(&file).unwrap();
+    let contents = std::fs::read_to_string(file).unwrap();
     let first_id = &calibration.esc[0].unique_id;
     assert_eq!(first_id.len(), 32, "{first_id}");
     std::fs::write(
@@ -279,7 +416,10 @@ fn issue_15_esc_calibrate_recovers_the_emulated_curve_and_a_run_flies_through_it
     remove_rig_files(&elsewhere_id);
     assert_eq!(output.status.code(), Some(4), "{}", text(&output));
     assert!(
-        text(&output).contains("motor 1's ESC index 0 is on node 20 (unique ID "),
+        text(&output).contains(&format!(
+            "motor 1's ESC index 0 is on node {} (unique ID ",
+            ids[0]
+        )),
         "{}",
         text(&output)
     );
@@ -295,5 +435,4 @@ fn issue_15_esc_calibrate_recovers_the_emulated_curve_and_a_run_flies_through_it
     // Within 2 cm: a curve off by 7 % (the uncalibrated linear command)
     // would not pass the spool-up, and this run measured 0.2 mm.
     assert_flies_as_in_process(&out, &dir.join("sim"), "calibrated", 0.02);
-    let _ = std::fs::remove_dir_all(dir);
 }

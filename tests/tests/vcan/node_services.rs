@@ -120,12 +120,12 @@ impl Peer {
 }
 
 /// `rig can-scan` started in the background, stderr in `dir/<name>.log`.
-struct Scan {
+pub(crate) struct Scan {
     child: Reaped,
 }
 
 impl Scan {
-    fn start(dir: &Path, name: &str, args: &[&str]) -> Self {
+    pub(crate) fn start(dir: &Path, name: &str, args: &[&str]) -> Self {
         let log = dir.join(format!("{name}.log"));
         let mut child = Command::new(rig_binary())
             .args(["can-scan", &interface(), "--json"])
@@ -145,7 +145,7 @@ impl Scan {
         }
     }
 
-    fn report(mut self) -> Value {
+    pub(crate) fn report(mut self) -> Value {
         let output: Output = self.child.take().wait_with_output().unwrap();
         assert!(
             output.status.success(),
@@ -371,7 +371,7 @@ fn start_dynamic_emulator(dir: &Path, name: &str, escs: u8, serial: u8, state: &
     Reaped(Some(child))
 }
 
-fn hex(id: [u8; 16]) -> String {
+pub(crate) fn hex(id: [u8; 16]) -> String {
     id.iter().map(|byte| format!("{byte:02x}")).collect()
 }
 
@@ -397,120 +397,6 @@ fn issue_15_pydronecans_allocator_gives_dynamic_emulated_escs_their_ids() {
         assert!(
             log.contains(&format!("esc-sim: ESC {position} got node ID {node_id}")),
             "{log}"
-        );
-    }
-    let _ = std::fs::remove_dir_all(dir);
-}
-
-#[test]
-fn issue_15_bench_bring_up_four_escs_out_of_the_box_get_ids_and_indices() {
-    let _serial = serial();
-    require_bus();
-    let dir = scratch_dir("vcan-bring-up");
-    let table = dir.join("allocation.txt");
-    let table_arg = table.to_str().unwrap().to_string();
-    // 1. Four ESCs with no node ID and ESC index 0, one process each.
-    let _escs: Vec<Reaped> = (0..4u8)
-        .map(|i| {
-            let state = dir.join(format!("state-{i}.toml"));
-            start_dynamic_emulator(&dir, &format!("esc-sim-{i}"), 1, 30 + i, &state)
-        })
-        .collect();
-    // 2. The census gives them IDs and lists them.
-    let scan = |name: &str| {
-        Scan::start(
-            &dir,
-            name,
-            &["--duration-s", "8", "--allocation-table", &table_arg],
-        )
-        .report()
-    };
-    let report = scan("scan-1");
-    let node_of = |report: &Value, serial: u8| -> (u64, Vec<u64>) {
-        let unique_id = hex(esc_bridge::emulator::emulated_unique_id(serial));
-        let node = report["nodes"]
-            .as_array()
-            .unwrap()
-            .iter()
-            .find(|node| node["unique_id"] == unique_id.as_str())
-            .unwrap_or_else(|| panic!("no node with unique ID {unique_id}: {report:#}"));
-        let indices = node["escs"]
-            .as_array()
-            .unwrap()
-            .iter()
-            .map(|esc| esc["esc_index"].as_u64().unwrap())
-            .collect();
-        (node["node_id"].as_u64().unwrap(), indices)
-    };
-    let mut ids = Vec::new();
-    for i in 0..4u8 {
-        let (node_id, indices) = node_of(&report, 30 + i);
-        assert_eq!(indices, [0], "ESC {i} out of the box reports index 0");
-        ids.push(node_id);
-    }
-    let mut sorted = ids.clone();
-    sorted.sort_unstable();
-    assert_eq!(sorted, [122, 123, 124, 125], "{report:#}");
-    // 3. Each gets its index, saved.
-    for (i, node_id) in ids.iter().enumerate() {
-        let output = Command::new(rig_binary())
-            .args([
-                "can-param",
-                &interface(),
-                &node_id.to_string(),
-                "ESC_NUMBER",
-            ])
-            .arg(i.to_string())
-            .output()
-            .unwrap();
-        let stdout = String::from_utf8_lossy(&output.stdout);
-        assert!(
-            output.status.success(),
-            "{stdout}{}",
-            String::from_utf8_lossy(&output.stderr)
-        );
-        assert!(
-            stdout.starts_with(&format!("ESC_NUMBER = {i}  (default 0, 0..=19)")),
-            "{stdout}"
-        );
-        assert!(
-            stdout.contains(&format!("saved on node {node_id}")),
-            "{stdout}"
-        );
-        let state = std::fs::read_to_string(dir.join(format!("state-{i}.toml"))).unwrap();
-        assert!(state.contains(&format!("esc_index = {i}")), "{state}");
-    }
-    // A listing names every parameter; a value of the wrong type is refused.
-    let output = Command::new(rig_binary())
-        .args(["can-param", &interface(), &ids[0].to_string()])
-        .output()
-        .unwrap();
-    let listing = String::from_utf8_lossy(&output.stdout);
-    for name in ["CAN_NODE = 0", "ESC_NUMBER = 0", "ESC_REVERSE = 0"] {
-        assert!(listing.contains(name), "{listing}");
-    }
-    let output = Command::new(rig_binary())
-        .args([
-            "can-param",
-            &interface(),
-            &ids[1].to_string(),
-            "ESC_NUMBER",
-            "one",
-        ])
-        .output()
-        .unwrap();
-    let stderr = String::from_utf8_lossy(&output.stderr);
-    assert_eq!(output.status.code(), Some(2), "{stderr}");
-    assert!(
-        stderr.contains("ESC_NUMBER is an integer; `one` is not one"),
-        "{stderr}"
-    );
-    // The census now shows each at its own index, with the same node IDs.
-    let report = scan("scan-2");
-    for i in 0..4u8 {
-        assert_eq!(
-            node_of(&report, 30 + i),
-            (ids[usize::from(i)], vec![u64::from(i)])
         );
     }
     let _ = std::fs::remove_dir_all(dir);
