@@ -232,11 +232,14 @@ pub struct SpoolUpPeriods {
     pub command_us: u64,
     /// SafetyState and ArmingStatus (as in the run, 10 Hz of simulated time).
     pub arming_us: u64,
+    /// Our NodeStatus (as in the run, 1 Hz of simulated time).
+    pub node_status_us: u64,
 }
 
 /// Runs the spool-up of `plan` on `bus`: RawCommand every
 /// `periods.command_us` on the ramp, the arming messages every
-/// `periods.arming_us`, every frame received passed to the bridge; then
+/// `periods.arming_us`, our NodeStatus every `periods.node_status_us`,
+/// every frame received passed to the bridge; then
 /// the check. `stop` is looked at before each send (a caught signal ends it
 /// with `Ok(None)`; the caller runs the stop sequence).
 pub fn spool_up<B: CanBus + ?Sized>(
@@ -249,6 +252,7 @@ pub fn spool_up<B: CanBus + ?Sized>(
 ) -> Result<Option<[f64; MOTOR_COUNT]>, SpoolUpFailed> {
     let mut next_send_us = now_us();
     let mut next_arming_us = next_send_us;
+    let mut next_status_us = next_send_us;
     loop {
         let now = now_us();
         if now >= plan.end_us {
@@ -262,7 +266,11 @@ pub fn spool_up<B: CanBus + ?Sized>(
             if arm {
                 next_arming_us = now + periods.arming_us;
             }
-            let frames = bridge.spool_up_frames(plan.fraction(now), arm)?;
+            let uptime_s = (now >= next_status_us).then(|| {
+                next_status_us = now + periods.node_status_us;
+                (now.saturating_sub(plan.node_up_us) / 1_000_000) as u32
+            });
+            let frames = bridge.spool_up_frames(plan.fraction(now), arm, uptime_s)?;
             for frame in frames.iter() {
                 if let Err(error) = bus.send(frame) {
                     bridge.send_failed();

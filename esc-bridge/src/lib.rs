@@ -30,6 +30,7 @@ pub mod bus_node;
 pub mod busload;
 pub mod calibration;
 pub mod can_error;
+pub mod can_port;
 pub mod dronecan;
 pub mod emulator;
 pub mod link;

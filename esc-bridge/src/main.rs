@@ -21,20 +21,18 @@
 //! stop sequence: zero throttle for at least 300 ms at 1 kHz, then
 //! ArmingStatus DISARMED and SafetyState SAFETY_ON.
 
-use std::fs::File;
-use std::io::BufWriter;
-use std::time::{Duration, SystemTime, UNIX_EPOCH};
+use std::time::Duration;
 
 use esc_bridge::SimEscBank;
 use esc_bridge::bridge::prearm::PreArmConfig;
 use esc_bridge::bridge::{BridgeConfig, CanEscBridge, EscCommand, SpoolUpPlan};
 use esc_bridge::bring_up::{SpoolUpPeriods, bring_up};
 use esc_bridge::bus_node::{AllocatorSetup, BusNode, load_table, quadrig_node};
+use esc_bridge::can_port::CanPort;
 use esc_bridge::dronecan::NodeId;
 use esc_bridge::dronecan::node::DEFAULT_DISCOVERY_US;
-use esc_bridge::link::{CanBus, LoggedBus};
+use esc_bridge::link::CanBus;
 use esc_bridge::setup::{CanSetup, EscCommandKind, EscSetup};
-use esc_bridge::socketcan_bus::SocketCanBus;
 use iceoryx2::port::publisher::Publisher;
 use iceoryx2::port::subscriber::Subscriber;
 use rig_ipc::handover::RunPlan;
@@ -122,12 +120,8 @@ enum CanSideError {
         #[source]
         source: esc_bridge::dronecan::EncodeError,
     },
-    #[error("cannot create --can-log {}: {source}", path.display())]
-    Log {
-        path: std::path::PathBuf,
-        #[source]
-        source: std::io::Error,
-    },
+    #[error(transparent)]
+    Port(#[from] esc_bridge::can_port::CanPortError),
     #[error(transparent)]
     BringUp(#[from] esc_bridge::bring_up::BringUpError),
     #[error(transparent)]
@@ -165,12 +159,6 @@ fn bridge_error(tick: u64) -> impl Fn(esc_bridge::bridge::BridgeError) -> Proces
     move |error| esc_link(tick)(error.into())
 }
 
-fn wall_clock_s() -> f64 {
-    SystemTime::now()
-        .duration_since(UNIX_EPOCH)
-        .map_or(0.0, |since| since.as_secs_f64())
-}
-
 fn bridge_config(setup: &EscSetup, can: &CanSetup) -> Result<BridgeConfig, ProcessError> {
     let node_id = NodeId::new(can.node_id).map_err(|source| {
         esc_link(0)(CanSideError::NodeId {
@@ -197,57 +185,6 @@ fn bridge_config(setup: &EscSetup, can: &CanSetup) -> Result<BridgeConfig, Proce
     })
 }
 
-/// The bridge's CAN socket, with every frame logged when `--can-log` asks.
-enum CanPort {
-    Plain(SocketCanBus),
-    Logged {
-        bus: LoggedBus<SocketCanBus, BufWriter<File>, fn() -> f64>,
-        path: std::path::PathBuf,
-    },
-}
-
-impl CanPort {
-    /// Opens `interface`, and creates the log file (before the rig starts,
-    /// so a path that cannot be written is refused up front).
-    fn open(interface: &str, can_log: Option<&std::path::Path>) -> Result<Self, ProcessError> {
-        let bus = SocketCanBus::open(interface).map_err(link_error(0))?;
-        let Some(path) = can_log else {
-            return Ok(Self::Plain(bus));
-        };
-        let file = File::create(path).map_err(|source| {
-            esc_link(0)(CanSideError::Log {
-                path: path.to_path_buf(),
-                source,
-            })
-        })?;
-        let clock: fn() -> f64 = wall_clock_s;
-        Ok(Self::Logged {
-            bus: LoggedBus::new(bus, BufWriter::new(file), clock),
-            path: path.to_path_buf(),
-        })
-    }
-
-    fn bus(&mut self) -> &mut dyn CanBus {
-        match self {
-            Self::Plain(bus) => bus,
-            Self::Logged { bus, .. } => bus,
-        }
-    }
-
-    /// Flushes the log; a log that lost frames is a warning, not a failure
-    /// of the run.
-    fn finish_log(&mut self) {
-        if let Self::Logged { bus, path } = self
-            && let Some(error) = bus.log_error.take().or(bus.flush().err())
-        {
-            eprintln!(
-                "esc-bridge: warning: --can-log {} is incomplete: {error}",
-                path.display()
-            );
-        }
-    }
-}
-
 /// Where the bridge's answers come from.
 enum Backend {
     /// The simulated ESC bank.
@@ -259,6 +196,8 @@ enum Backend {
         interface: String,
         /// The realtime spool-up's ramp, µs of simulated time.
         spool_ramp_us: u64,
+        /// When our node came on the bus, µs on the monotonic clock.
+        node_up_us: u64,
     },
 }
 
@@ -269,17 +208,20 @@ fn setup(shell: &Shell, run: &RunPlan, setup: EscSetup) -> Result<(Backend, Port
             let config = bridge_config(&setup, can)?;
             let node_id = config.node_id;
             let bridge = Box::new(CanEscBridge::new(config));
-            let mut port = CanPort::open(&can.interface, can.can_log.as_deref())?;
+            let node_up_us = monotonic_us();
+            let mut port = CanPort::open(&can.interface, can.can_log.as_deref())
+                .map_err(|e| esc_link(0)(e.into()))?;
             // Lockstep runs on the emulator alone, which speaks only when
             // commanded: there is nothing to listen to before tick 0.
             if run.mode == RunMode::Realtime {
-                listen_before_arming(&mut port, can, node_id, run)?;
+                listen_before_arming(&mut port, can, node_id, run, node_up_us)?;
             }
             Backend::Can {
                 bridge,
                 port,
                 interface: can.interface.clone(),
                 spool_ramp_us: setup.spool_up().map_or(0, |timing| timing.ramp_us),
+                node_up_us,
             }
         }
     };
@@ -294,6 +236,7 @@ fn listen_before_arming(
     can: &CanSetup,
     node_id: NodeId,
     run: &RunPlan,
+    node_up_us: u64,
 ) -> Result<(), ProcessError> {
     let failed = esc_link(0);
     let own = quadrig_node(node_id, "esc-bridge").map_err(|e| failed(CanSideError::OwnNode(e)))?;
@@ -323,8 +266,7 @@ fn listen_before_arming(
         stale_ms: can.esc_stale_ms,
         wall_per_sim: run.period_ns as f64 / TICK_PERIOD_NS as f64,
     };
-    let started = std::time::Instant::now();
-    let clock = move || started.elapsed().as_micros() as u64;
+    let clock = move || monotonic_us().saturating_sub(node_up_us);
     let mut node = BusNode::new(port.bus(), clock, own, allocator);
     let found = bring_up(&mut node, &config, || {
         rig_ipc::signals::received().is_some()
@@ -377,6 +319,7 @@ fn tick_loop(
             port,
             interface,
             spool_ramp_us,
+            node_up_us,
         } => {
             let bus = port.bus();
             // The one place the mode is looked at: the loop is built for it.
@@ -393,22 +336,35 @@ fn tick_loop(
                         bus,
                         bridge,
                     ),
-                    RunMode::Realtime => spool(shell, bus, bridge, run, start, *spool_ramp_us)
-                        .and_then(|()| {
-                            can_ticks(
-                                shell,
-                                run,
-                                start,
-                                &Realtime::new(run, start),
-                                ports,
-                                bus,
-                                bridge,
-                            )
-                        }),
+                    RunMode::Realtime => spool(
+                        shell,
+                        bus,
+                        bridge,
+                        run,
+                        start,
+                        (*spool_ramp_us, *node_up_us),
+                    )
+                    .and_then(|()| {
+                        can_ticks(
+                            shell,
+                            run,
+                            start,
+                            &Realtime::new(run, start),
+                            ports,
+                            bus,
+                            bridge,
+                        )
+                    }),
                 })
             }));
             stop_sequence(bus, bridge);
-            port.finish_log();
+            if let Some((path, error)) = port.finish_log() {
+                // A log that lost frames is a warning, not a failure.
+                eprintln!(
+                    "esc-bridge: warning: --can-log {} is incomplete: {error}",
+                    path.display()
+                );
+            }
             let outcome = match outcome {
                 Ok(outcome) => outcome,
                 Err(panic) => std::panic::resume_unwind(panic),
@@ -434,14 +390,16 @@ fn tick_loop(
 
 /// Realtime: from rest to the scenario's initial rotor speed between the
 /// start message and tick 0's release ([`esc_bridge::bridge::SPOOL_UP_US`]
-/// later, as the launcher set it), checked one period before it.
+/// later, as the launcher set it), checked one period before it. `ramp_us`
+/// is the ramp in simulated time, `node_up_us` when our node came on the
+/// bus (its NodeStatus uptime goes on counting from there).
 fn spool(
     shell: &Shell,
     bus: &mut dyn CanBus,
     bridge: &mut CanEscBridge,
     run: &RunPlan,
     start: &RunControl,
-    ramp_us: u64,
+    (ramp_us, node_up_us): (u64, u64),
 ) -> Result<(), ProcessError> {
     let wall_per_sim = run.period_ns as f64 / TICK_PERIOD_NS as f64;
     let scale = |sim_us: u64| (sim_us as f64 * wall_per_sim) as u64;
@@ -449,11 +407,15 @@ fn spool(
         start_us: monotonic_us(),
         ramp_us: scale(ramp_us),
         end_us: (start.start_monotonic_ns.saturating_sub(run.period_ns)) / 1000,
+        node_up_us,
     };
     let periods = SpoolUpPeriods {
         command_us: run.period_ns / 1000,
         arming_us: scale(100_000),
+        node_status_us: scale(1_000_000),
     };
+    let tick_zero_us = start.start_monotonic_ns / 1000;
+    bridge.set_uptime_at_tick_zero_s((tick_zero_us.saturating_sub(node_up_us) / 1_000_000) as u32);
     eprintln!(
         "esc-bridge: spooling up to {:.1} rad/s over {} ms before tick 0",
         bridge.config().initial_speed_rad_s,

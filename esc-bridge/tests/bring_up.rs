@@ -16,8 +16,8 @@ use esc_bridge::bus_node::{AllocatorSetup, BusNode, BusNodeError};
 use esc_bridge::calibration::ThrottleCurve;
 use esc_bridge::dronecan::node::{AllocationTable, OwnNode};
 use esc_bridge::dronecan::{
-    BoundedBytes, CanFrame, Message, NodeId, Priority, RawCommand, Receiver, SoftwareVersion,
-    Transmitter,
+    BoundedBytes, CanFrame, Message, NodeId, NodeStatus, Priority, RawCommand, Receiver,
+    SoftwareVersion, Transmitter,
 };
 use esc_bridge::emulator::{EmulatorConfig, EscEmulator, SavedParams, emulated_unique_id};
 use esc_bridge::link::{CanBus, LoopbackBus, Received};
@@ -331,8 +331,8 @@ fn spool_bridge(scaling: CommandScaling) -> CanEscBridge {
 type SpoolOutcome = Result<Option<[f64; 4]>, SpoolUpFailed>;
 
 /// Spools `bridge` up on `emulator` (at rest) over the standard plan, at
-/// real time; returns the outcome and every RawCommand sent.
-fn spool(emulator: EscEmulator, bridge: &mut CanEscBridge) -> (SpoolOutcome, Vec<Vec<i16>>) {
+/// real time; returns the outcome and what the bridge sent.
+fn spool(emulator: EscEmulator, bridge: &mut CanEscBridge) -> (SpoolOutcome, Spooled) {
     let (mut ours, theirs) = LoopbackBus::pair();
     let (tap, mut tapped) = LoopbackBus::pair();
     let mut clock = bench_clock(emulator, theirs, Others::default());
@@ -340,10 +340,12 @@ fn spool(emulator: EscEmulator, bridge: &mut CanEscBridge) -> (SpoolOutcome, Vec
         start_us: 0,
         ramp_us: SPOOL_UP_RAMP_US,
         end_us: SPOOL_UP_US - 1000,
+        node_up_us: 0,
     };
     let periods = SpoolUpPeriods {
         command_us: 1000,
         arming_us: 100_000,
+        node_status_us: 1_000_000,
     };
     // Every frame the bridge sends also goes to `tap`, read back below.
     let mut teed = Tee {
@@ -351,19 +353,33 @@ fn spool(emulator: EscEmulator, bridge: &mut CanEscBridge) -> (SpoolOutcome, Vec
         tap,
     };
     let outcome = spool_up(&mut teed, bridge, &mut clock, plan, periods, || false);
-    let mut receiver = Receiver::new(&[(RawCommand::DATA_TYPE_ID, RawCommand::SIGNATURE)]);
-    let mut commands = Vec::new();
+    let mut receiver = Receiver::new(&[
+        (RawCommand::DATA_TYPE_ID, RawCommand::SIGNATURE),
+        (NodeStatus::DATA_TYPE_ID, NodeStatus::SIGNATURE),
+    ]);
+    let mut sent = Spooled::default();
     while let Ok(Some(Received::Frame(frame))) = tapped.receive(std::time::Duration::ZERO) {
-        if let Ok(Some(transfer)) = receiver.accept(&frame, 0) {
-            commands.push(
-                RawCommand::decode(transfer.payload())
-                    .unwrap()
-                    .commands()
-                    .to_vec(),
-            );
+        let Ok(Some(transfer)) = receiver.accept(&frame, 0) else {
+            continue;
+        };
+        if transfer.data_type_id() == Some(RawCommand::DATA_TYPE_ID) {
+            let command: RawCommand = transfer.decode().unwrap();
+            sent.commands.push(command.commands().to_vec());
+        } else {
+            let status: NodeStatus = transfer.decode().unwrap();
+            sent.uptimes_s.push((sent.commands.len(), status.uptime_s));
         }
     }
-    (outcome, commands)
+    (outcome, sent)
+}
+
+/// What the bridge sent during a spool-up.
+#[derive(Default)]
+struct Spooled {
+    /// Every RawCommand's slots.
+    commands: Vec<Vec<i16>>,
+    /// Every NodeStatus: how many commands went before it, and its uptime.
+    uptimes_s: Vec<(usize, u32)>,
 }
 
 /// A bus that copies what it sends to a second one.
@@ -399,8 +415,9 @@ fn the_spool_up_ramps_from_rest_to_the_initial_speed_before_tick_0() {
     let mut bridge = spool_bridge(CommandScaling::Linear {
         max_speed_rad_s: 1000.0,
     });
-    let (outcome, commands) = spool(emulator(4, 20, false), &mut bridge);
+    let (outcome, sent) = spool(emulator(4, 20, false), &mut bridge);
     let speeds = outcome.unwrap().unwrap();
+    let commands = &sent.commands;
     for speed in speeds {
         // Whole rpm of the emulator's speed-following motor.
         assert!((speed - 707.1).abs() < 0.2, "{speeds:?}");
@@ -428,6 +445,14 @@ fn the_spool_up_ramps_from_rest_to_the_initial_speed_before_tick_0() {
         (400..=505).contains(&reached),
         "hover throttle at command {reached}"
     );
+    // Our NodeStatus stays at 1 Hz, after the command it goes with, its
+    // uptime counted from when the node came on the bus (0 here).
+    let [(first_at, first_s), (second_at, second_s)] = sent.uptimes_s[..] else {
+        panic!("{:?}", sent.uptimes_s);
+    };
+    assert_eq!((first_at, first_s), (1, 0));
+    assert!((800..=1000).contains(&second_at), "{second_at}");
+    assert_eq!(second_s, 1);
 }
 
 #[test]
@@ -472,10 +497,12 @@ fn a_stop_during_the_spool_up_ends_it_at_once_for_the_stop_sequence() {
         start_us: 0,
         ramp_us: SPOOL_UP_RAMP_US,
         end_us: SPOOL_UP_US - 1000,
+        node_up_us: 0,
     };
     let periods = SpoolUpPeriods {
         command_us: 1000,
         arming_us: 100_000,
+        node_status_us: 1_000_000,
     };
     // The signal comes 200 commands into the ramp.
     let mut polls = 0;
@@ -490,7 +517,7 @@ fn a_stop_during_the_spool_up_ends_it_at_once_for_the_stop_sequence() {
     assert_eq!(outcome.refused, 0);
     assert!(
         bridge
-            .spool_up_frames(1.0, true)
+            .spool_up_frames(1.0, true, Some(0))
             .expect("frames")
             .is_empty()
     );

@@ -138,9 +138,10 @@ pub struct CanArgs {
     /// the default is much shorter.
     #[arg(long, default_value_t = 250, value_parser = clap::value_parser!(u64).range(1..=60_000))]
     pub esc_offline_ms: u64,
-    /// Highest throttle sent to the ESCs, % of full scale, (0, 100]. Below
-    /// the hover throttle the simulated vehicle cannot fly: a lower cap is
-    /// for bench tries.
+    /// Highest throttle sent to the ESCs, % of full scale, (0, 100]. A cap
+    /// below the initial (hover) throttle fails the realtime spool-up with
+    /// CAN ESCs, naming each motor; try motors at low throttle with
+    /// `rig esc-test` instead.
     #[arg(long, value_name = "PCT", default_value_t = 100.0 * esc_bridge::bridge::DEFAULT_THROTTLE_CAP, value_parser = parse_throttle_cap_pct)]
     pub throttle_cap_pct: f64,
     /// Fastest throttle change sent to the ESCs, % of full scale per second

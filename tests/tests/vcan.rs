@@ -279,6 +279,8 @@ struct BusCensus {
     /// RPMCommand set-points, in bus order.
     rpm_commands: Vec<Vec<i32>>,
     node_status: usize,
+    /// Every NodeStatus's uptime, in bus order.
+    uptimes_s: Vec<u32>,
     safety: usize,
     arming: usize,
 }
@@ -351,7 +353,9 @@ fn census(log: &Log) -> BusCensus {
                 census.rpm_commands.push(slots);
             }
             Some(NodeStatus::DATA_TYPE_ID) => {
-                NodeStatus::decode(payload).unwrap();
+                census
+                    .uptimes_s
+                    .push(NodeStatus::decode(payload).unwrap().uptime_s);
                 census.node_status += 1;
             }
             Some(SafetyState::DATA_TYPE_ID) => {
@@ -707,6 +711,13 @@ fn realtime_flies(name: &str) {
     let sent = census(&bridge_log);
     // Its GetNodeInfo requests, one frame each, one per ESC at least.
     assert!(sent.node_info_frames >= 4, "{}", sent.node_info_frames);
+    // One node from the bring-up through the spool-up to the end: its
+    // uptime never goes back (a monitor would take that for a restart).
+    assert!(
+        sent.uptimes_s.windows(2).all(|pair| pair[0] <= pair[1]),
+        "{:?}",
+        sent.uptimes_s
+    );
     let stopped = stop::stop_seen(&sent, None);
     stop::assert_full_stop(&stopped, &format!("{name}: end of the realtime run"));
     assert!(esc_sim.contains("esc-sim: disarmed"), "{esc_sim}");

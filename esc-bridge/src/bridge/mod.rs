@@ -135,6 +135,10 @@ pub struct CanEscBridge {
     stop: StopSequence,
     stats: EscLinkStats,
     sent_arming: bool,
+    /// Our NodeStatus uptime at tick 0, s: the node was on the bus for the
+    /// bring-up and the spool-up before it (a monitor takes an uptime that
+    /// goes back for a restart).
+    uptime_at_tick_zero_s: u32,
 }
 
 fn encode_error(what: &'static str) -> impl Fn(crate::dronecan::EncodeError) -> BridgeError {
@@ -172,8 +176,30 @@ impl CanEscBridge {
             stop: StopSequence::default(),
             stats: EscLinkStats::default(),
             sent_arming: false,
+            uptime_at_tick_zero_s: 0,
             config,
         }
+    }
+
+    /// Sets how long our node had been on the bus at tick 0, s.
+    pub fn set_uptime_at_tick_zero_s(&mut self, uptime_s: u32) {
+        self.uptime_at_tick_zero_s = uptime_s;
+    }
+
+    /// Our NodeStatus, up `uptime_s`: operational, healthy.
+    fn push_node_status(
+        &mut self,
+        batch: &mut FrameBatch,
+        uptime_s: u32,
+    ) -> Result<(), BridgeError> {
+        let status = NodeStatus {
+            uptime_s,
+            health: NodeHealth::Ok,
+            mode: NodeMode::Operational,
+            sub_mode: 0,
+            vendor_specific_status_code: 0,
+        };
+        self.push(batch, &status, NODE_STATUS_PRIORITY, "NodeStatus")
     }
 
     /// The configuration the bridge was built with.
@@ -288,14 +314,10 @@ impl CanEscBridge {
         }
         self.push_command(&mut batch, &raw)?;
         if tick.is_multiple_of(NODE_STATUS_PERIOD_TICKS) {
-            let status = NodeStatus {
-                uptime_s: (tick / NODE_STATUS_PERIOD_TICKS) as u32,
-                health: NodeHealth::Ok,
-                mode: NodeMode::Operational,
-                sub_mode: 0,
-                vendor_specific_status_code: 0,
-            };
-            self.push(&mut batch, &status, NODE_STATUS_PRIORITY, "NodeStatus")?;
+            let uptime_s = self
+                .uptime_at_tick_zero_s
+                .saturating_add((tick / NODE_STATUS_PERIOD_TICKS) as u32);
+            self.push_node_status(&mut batch, uptime_s)?;
         }
         if tick.is_multiple_of(ARMING_PERIOD_TICKS) && tick > 0 {
             self.push_arming(&mut batch)?;

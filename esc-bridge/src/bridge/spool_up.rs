@@ -78,6 +78,9 @@ pub struct SpoolUpPlan {
     pub ramp_us: u64,
     /// The check, just before tick 0's release.
     pub end_us: u64,
+    /// When our node came on the bus (its NodeStatus uptime counts from
+    /// there).
+    pub node_up_us: u64,
 }
 
 impl SpoolUpPlan {
@@ -143,8 +146,15 @@ fn list(motors: &[ShortMotor]) -> String {
 impl CanEscBridge {
     /// The spool-up's frames at `fraction` of each motor's initial
     /// throttle: SafetyState and ArmingStatus first when `arm`, then one
-    /// RawCommand. Nothing once the stop sequence has begun.
-    pub fn spool_up_frames(&mut self, fraction: f64, arm: bool) -> Result<FrameBatch, BridgeError> {
+    /// RawCommand, then our NodeStatus when an uptime is given (it stays
+    /// at 1 Hz through the spool-up). Nothing once the stop sequence has
+    /// begun.
+    pub fn spool_up_frames(
+        &mut self,
+        fraction: f64,
+        arm: bool,
+        node_status_uptime_s: Option<u32>,
+    ) -> Result<FrameBatch, BridgeError> {
         let mut batch = FrameBatch::default();
         if self.stop.started() {
             return Ok(batch);
@@ -152,6 +162,7 @@ impl CanEscBridge {
         if arm {
             self.push_arming(&mut batch)?;
         }
+
         let fraction = fraction.clamp(0.0, 1.0);
         let mut raw = [0i16; MOTOR_COUNT];
         for (motor, slot) in raw.iter_mut().enumerate() {
@@ -164,6 +175,9 @@ impl CanEscBridge {
         }
         self.push_command(&mut batch, &raw)?;
         self.last_raw = raw;
+        if let Some(uptime_s) = node_status_uptime_s {
+            self.push_node_status(&mut batch, uptime_s)?;
+        }
         Ok(batch)
     }
 
@@ -250,6 +264,7 @@ mod tests {
             start_us: 1_000,
             ramp_us: 500_000,
             end_us: 1_501_000,
+            node_up_us: 0,
         };
         assert_eq!(plan.fraction(0), 0.0);
         assert_eq!(plan.fraction(1_000), 0.0);
