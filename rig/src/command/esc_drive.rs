@@ -13,6 +13,7 @@ use esc_bridge::dronecan::node::{AllocatorEvent, Census, CensusReport, HexId};
 use esc_bridge::dronecan::{
     ArmingStatus, EscStatus, Message as _, NodeId, Port, Priority, SafetyState,
 };
+use esc_bridge::link::CanBus;
 use esc_bridge::motor_drive::{DriveStep, MotorDrive};
 use esc_bridge::socketcan_bus::SocketCanBus;
 use rig_ipc::signals;
@@ -202,8 +203,33 @@ pub enum Ended {
 
 /// Runs `drive` on the bus to its end: each step sent when due, each
 /// esc.Status passed in. A stop signal or a failed send starts the stop
-/// sequence; sends during it that fail are counted and it goes on.
-pub fn run(node: &mut Node, drive: &mut MotorDrive) -> Result<Ended, Failure> {
+/// sequence; sends during it that fail are counted and it goes on. A panic
+/// inside (which the loop is written never to raise) still leaves through
+/// the stop sequence before it unwinds further.
+pub fn run<B: CanBus, C: FnMut() -> u64>(
+    node: &mut BusNode<B, C>,
+    drive: &mut MotorDrive,
+) -> Result<Ended, Failure> {
+    let outcome = std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| {
+        drive_loop(node, drive, false)
+    }));
+    match outcome {
+        Ok(outcome) => outcome,
+        Err(panic) => {
+            let _ = std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| {
+                drive_loop(node, drive, true)
+            }));
+            std::panic::resume_unwind(panic)
+        }
+    }
+}
+
+/// [`run`]'s loop; with `stopping` the stop sequence from the first step.
+fn drive_loop<B: CanBus, C: FnMut() -> u64>(
+    node: &mut BusNode<B, C>,
+    drive: &mut MotorDrive,
+    stopping: bool,
+) -> Result<Ended, Failure> {
     let command_priority = Priority::new(COMMAND_PRIORITY).map_err(Failure::input)?;
     let arming_priority = Priority::new(ARMING_PRIORITY).map_err(Failure::input)?;
     let mut first_error: Option<anyhow::Error> = None;
@@ -212,7 +238,7 @@ pub fn run(node: &mut Node, drive: &mut MotorDrive) -> Result<Ended, Failure> {
     loop {
         let now_us = node.now_us();
         if now_us >= next_us {
-            let stop = signals::received().is_some() || first_error.is_some();
+            let stop = stopping || signals::received().is_some() || first_error.is_some();
             let sent = match drive.poll(now_us, stop) {
                 DriveStep::Command {
                     command,
@@ -317,4 +343,135 @@ pub fn check_throttle(
         )));
     }
     Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use esc_bridge::bridge::ThrottleLimits;
+    use esc_bridge::dronecan::{RawCommand, Receiver};
+    use esc_bridge::link::{LinkError, LoopbackBus, Received};
+    use esc_bridge::motor_drive::{DriveConfig, Level};
+
+    /// A loopback bus whose `receive` panics once, after `panic_after`
+    /// frames were sent: a bug inside the drive loop, mid-drive.
+    struct PanicsOnce {
+        bus: LoopbackBus,
+        sent: usize,
+        panic_after: usize,
+        panicked: bool,
+    }
+
+    impl CanBus for PanicsOnce {
+        fn interface(&self) -> &str {
+            self.bus.interface()
+        }
+
+        fn send(&mut self, frame: &esc_bridge::dronecan::CanFrame) -> Result<(), LinkError> {
+            self.sent += 1;
+            self.bus.send(frame)
+        }
+
+        fn receive(&mut self, timeout: std::time::Duration) -> Result<Option<Received>, LinkError> {
+            if self.sent >= self.panic_after && !self.panicked {
+                self.panicked = true;
+                panic!("injected bug in the drive loop");
+            }
+            self.bus.receive(timeout)
+        }
+
+        fn rx_overflow_frames(&self) -> u64 {
+            0
+        }
+    }
+
+    /// What the other end heard, in order.
+    #[derive(Debug, PartialEq)]
+    enum Heard {
+        Command(Vec<i16>),
+        Arming(u8),
+        Safety(u8),
+    }
+
+    #[test]
+    fn a_panic_mid_drive_still_ends_in_zeros_then_disarm() {
+        let (ours, mut theirs) = LoopbackBus::pair();
+        let bus = PanicsOnce {
+            bus: ours,
+            sent: 0,
+            panic_after: 60,
+            panicked: false,
+        };
+        let own =
+            esc_bridge::bus_node::quadrig_node(NodeId::new(127).unwrap(), "esc-test").unwrap();
+        let mut node = BusNode::new(bus, super::super::monotonic_clock(), own, None);
+        let mut drive = MotorDrive::new(DriveConfig {
+            driven: vec![1],
+            command_len: 4,
+            plan: vec![Level {
+                throttle: 0.1,
+                hold_us: 1_000_000,
+                measure_us: 500_000,
+            }],
+            limits: ThrottleLimits {
+                cap: 0.1,
+                slew_per_s: 10.0,
+            },
+        });
+        let outcome =
+            std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| run(&mut node, &mut drive)));
+        assert!(outcome.is_err(), "the panic goes on up");
+        let mut receiver = Receiver::new(&[
+            (RawCommand::DATA_TYPE_ID, RawCommand::SIGNATURE),
+            (ArmingStatus::DATA_TYPE_ID, ArmingStatus::SIGNATURE),
+            (SafetyState::DATA_TYPE_ID, SafetyState::SIGNATURE),
+        ]);
+        let mut heard = Vec::new();
+        while let Ok(Some(Received::Frame(frame))) = theirs.receive(Default::default()) {
+            let Ok(Some(transfer)) = receiver.accept(&frame, 0) else {
+                continue;
+            };
+            heard.push(match transfer.data_type_id() {
+                Some(RawCommand::DATA_TYPE_ID) => {
+                    let command: RawCommand = transfer.decode().unwrap();
+                    Heard::Command(command.commands().to_vec())
+                }
+                Some(ArmingStatus::DATA_TYPE_ID) => {
+                    Heard::Arming(transfer.decode::<ArmingStatus>().unwrap().status)
+                }
+                _ => Heard::Safety(transfer.decode::<SafetyState>().unwrap().status),
+            });
+        }
+        // Driving when it panicked: slot 1 had a throttle.
+        let driving = heard
+            .iter()
+            .position(|h| matches!(h, Heard::Command(slots) if slots[1] > 0))
+            .expect("a throttle before the panic");
+        // Then zeros (300 ms at 1 kHz, give or take the period), then
+        // disarm and safety on, and nothing else.
+        let tail = &heard[driving..];
+        let last_throttle = tail
+            .iter()
+            .rposition(|h| matches!(h, Heard::Command(slots) if slots.iter().any(|&s| s != 0)))
+            .unwrap();
+        let after = &tail[last_throttle + 1..];
+        let zeros = after
+            .iter()
+            .take_while(|h| **h == Heard::Command(vec![0; 4]))
+            .count();
+        assert!(zeros >= 250, "{zeros} zero commands: {after:?}");
+        // The disarm, as many times as the sequence repeats it.
+        let disarms = &after[zeros..];
+        assert!(!disarms.is_empty(), "{after:?}");
+        for pair in disarms.chunks(2) {
+            assert_eq!(
+                pair,
+                [
+                    Heard::Arming(ArmingStatus::DISARMED),
+                    Heard::Safety(SafetyState::SAFETY_ON)
+                ],
+                "{disarms:?}"
+            );
+        }
+    }
 }
