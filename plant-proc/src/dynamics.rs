@@ -248,10 +248,44 @@ impl RigidBodyModel {
         dt_s: f64,
     ) -> RigidBodyState {
         let wrench = self.rotor_wrench(&inputs.rotor_speed_rad_s);
-        let k1 = self.derivative(state, inputs, &wrench);
-        let k2 = self.derivative(&state.add_scaled(&k1, 0.5 * dt_s), inputs, &wrench);
-        let k3 = self.derivative(&state.add_scaled(&k2, 0.5 * dt_s), inputs, &wrench);
-        let k4 = self.derivative(&state.add_scaled(&k3, dt_s), inputs, &wrench);
+        rk4(state, dt_s, |at| self.derivative(at, inputs, &wrench))
+    }
+
+    /// [`Self::rk4_step`] for a vehicle standing on its landing gear: the
+    /// gear's reaction cancels the horizontal and the roll and pitch
+    /// accelerations, so a state with no horizontal velocity and p = q = 0
+    /// keeps them exactly through the step (the vertical motion is left to
+    /// the contact resolution, the yaw is free).
+    pub fn rk4_step_on_gear(
+        &self,
+        state: &RigidBodyState,
+        inputs: &ForceInputs,
+        dt_s: f64,
+    ) -> RigidBodyState {
+        let wrench = self.rotor_wrench(&inputs.rotor_speed_rad_s);
+        rk4(state, dt_s, |at| {
+            let mut derivative = self.derivative(at, inputs, &wrench);
+            derivative.acceleration_world_m_s2.x = 0.0;
+            derivative.acceleration_world_m_s2.y = 0.0;
+            derivative.angular_acceleration_rad_s2.x = 0.0;
+            derivative.angular_acceleration_rad_s2.y = 0.0;
+            derivative
+        })
+    }
+}
+
+/// One classical fourth-order Runge–Kutta step of `derivative` from
+/// `state`; the quaternion is renormalised at the end.
+fn rk4(
+    state: &RigidBodyState,
+    dt_s: f64,
+    derivative: impl Fn(&RigidBodyState) -> StateDerivative,
+) -> RigidBodyState {
+    {
+        let k1 = derivative(state);
+        let k2 = derivative(&state.add_scaled(&k1, 0.5 * dt_s));
+        let k3 = derivative(&state.add_scaled(&k2, 0.5 * dt_s));
+        let k4 = derivative(&state.add_scaled(&k3, dt_s));
         let sixth = dt_s / 6.0;
         let mut next = RigidBodyState {
             position_world_m: state.position_world_m

@@ -10,7 +10,9 @@
 //! ship deck) plus the landing-gear height. On penetration the vehicle is put
 //! back on the surface; a velocity into the surface is removed (inelastic, no
 //! bounce), and while pressed against it the vehicle neither slides nor
-//! rotates about its roll and pitch axes (landing gear friction).
+//! rotates about its roll and pitch axes (landing gear friction): a tick
+//! that starts on the gear is integrated without those accelerations, and
+//! the position and attitude it started with are kept exactly.
 
 #![warn(missing_docs)]
 
@@ -223,13 +225,19 @@ impl Quadrotor {
 
     /// Advances by `dt_s` with inputs held constant, then resolves contact.
     pub fn step(&mut self, inputs: &StepInputs, dt_s: f64) -> ContactState {
+        let before = self.state;
+        let was_in_contact = self.contact.is_in_contact();
         let substep_s = dt_s / f64::from(self.substeps);
         for _ in 0..self.substeps {
-            self.state = self.model.rk4_step(&self.state, &inputs.forces, substep_s);
+            self.state = if was_in_contact {
+                self.model
+                    .rk4_step_on_gear(&self.state, &inputs.forces, substep_s)
+            } else {
+                self.model.rk4_step(&self.state, &inputs.forces, substep_s)
+            };
         }
         self.rotor_speed_rad_s = inputs.forces.rotor_speed_rad_s;
-        let was_in_contact = self.contact.is_in_contact();
-        self.resolve_contact(&inputs.surface);
+        self.resolve_contact(&inputs.surface, was_in_contact.then_some((&before, dt_s)));
         self.contact.touchdown = u8::from(self.contact.is_in_contact() && !was_in_contact);
         let wrench = self.model.rotor_wrench(&inputs.forces.rotor_speed_rad_s);
         self.specific_force_body_m_s2 = self
@@ -239,7 +247,13 @@ impl Quadrotor {
         self.contact
     }
 
-    fn resolve_contact(&mut self, surface: &SurfaceSample) {
+    /// Puts the vehicle back on `surface` if it went below it. `held` is
+    /// the state before the step, and the step, when it began in contact:
+    /// pressed against the surface, the vehicle then keeps that state's
+    /// horizontal position, roll and pitch exactly (the step's integration
+    /// would otherwise creep them by ½·a·dt² a tick while the rates are
+    /// zeroed), and turns only in yaw, at its yaw rate.
+    fn resolve_contact(&mut self, surface: &SurfaceSample, held: Option<(&RigidBodyState, f64)>) {
         let floor_m = surface.height_m + self.landing_gear_height_m;
         let state = &mut self.state;
         if state.position_world_m.z > floor_m {
@@ -258,6 +272,19 @@ impl Quadrotor {
             state.velocity_world_m_s = Vector3::new(0.0, 0.0, surface.vertical_velocity_m_s);
             state.body_rate_rad_s.x = 0.0;
             state.body_rate_rad_s.y = 0.0;
+            if let Some((before, dt_s)) = held {
+                state.position_world_m.x = before.position_world_m.x;
+                state.position_world_m.y = before.position_world_m.y;
+                // With p = q = 0 the ZYX yaw rate is r·cos φ / cos θ. A turn
+                // about the world's z axis changes the yaw only; none (r = 0)
+                // leaves the attitude bit for bit.
+                let [roll, pitch, _] = before.euler_rpy_rad();
+                let r_rad_s = 0.5 * (before.body_rate_rad_s.z + state.body_rate_rad_s.z);
+                let turned_rad = r_rad_s * dt_s * roll.cos() / pitch.cos();
+                state.attitude = UnitQuaternion::from_axis_angle(&Vector3::z_axis(), turned_rad)
+                    .into_inner()
+                    * before.attitude;
+            }
         }
     }
 }
@@ -510,6 +537,59 @@ mod tests {
         let expected = -(2.0 * params.gravity_m_s2 * 0.9_f64).sqrt();
         assert!((contact.touchdown_relative_vz_m_s - expected).abs() < 0.05);
         assert_eq!(plant.rigid_body().velocity_world_m_s, Vector3::zeros());
+    }
+
+    #[test]
+    fn held_on_the_ground_nothing_moves_but_yaw() {
+        // On the ground below lift-off thrust, with a roll and pitch torque
+        // that would tip it: after the touchdown tick, position, velocity,
+        // roll and pitch stay exactly as they are, tick after tick.
+        let params = VehicleParams::default();
+        let initial = InitialState {
+            position_world_m: [1.0, -2.0, params.landing_gear_height_m],
+            attitude_rpy_rad: [0.01, -0.02, 0.3],
+            ..Default::default()
+        };
+        let mut plant = Quadrotor::new(&params, &initial, 1).unwrap();
+        let mut inputs = inputs_with_rotors(0.5 * params.hover_speed_rad_s());
+        inputs.surface = SurfaceSample::default();
+        inputs.forces.torque_body_n_m = Vector3::new(0.05, -0.03, 0.0);
+        plant.step(&inputs, DT_S);
+        let held = *plant.rigid_body();
+        for tick in 0..5000 {
+            plant.step(&inputs, DT_S);
+            assert!(plant.contact().is_in_contact());
+            let now = *plant.rigid_body();
+            // The touchdown tick leaves a yaw rate of order 1e-25 rad/s
+            // (the roll and pitch rates' coupling before they were
+            // stopped), which yaw drag then decays: a turn far below one
+            // ulp of the attitude.
+            assert!(now.body_rate_rad_s.z.abs() <= held.body_rate_rad_s.z.abs());
+            assert!(held.body_rate_rad_s.z.abs() < 1e-20);
+            let without_yaw_rate = RigidBodyState {
+                body_rate_rad_s: Vector3::new(
+                    now.body_rate_rad_s.x,
+                    now.body_rate_rad_s.y,
+                    held.body_rate_rad_s.z,
+                ),
+                ..now
+            };
+            assert_eq!(without_yaw_rate, held, "tick {tick}");
+        }
+        // A yaw torque turns it in yaw only.
+        inputs.forces.torque_body_n_m.z = 0.02;
+        for _ in 0..1000 {
+            plant.step(&inputs, DT_S);
+        }
+        let turned = plant.rigid_body();
+        let [roll, pitch, yaw] = turned.euler_rpy_rad();
+        let [roll0, pitch0, yaw0] = held.euler_rpy_rad();
+        assert!((roll - roll0).abs() < 1e-12 && (pitch - pitch0).abs() < 1e-12);
+        assert!(yaw > yaw0 + 0.01, "yaw {yaw0} -> {yaw}");
+        assert_eq!(
+            (turned.position_world_m, turned.velocity_world_m_s),
+            (held.position_world_m, held.velocity_world_m_s)
+        );
     }
 
     #[test]

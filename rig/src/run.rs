@@ -120,7 +120,7 @@ pub fn run(scenario: &Scenario, mut options: RunOptions<'_>) -> Result<RunResult
         Some(path) => {
             let file = File::create(path).map_err(output_error(path))?;
             Some(
-                TelemetryWriter::new(BufWriter::with_capacity(1 << 20, file))
+                TelemetryWriter::new(BufWriter::with_capacity(1 << 20, file), &scenario.vehicle)
                     .map_err(output_error(path))?,
             )
         }

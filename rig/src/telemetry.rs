@@ -12,6 +12,7 @@
 
 use std::io::{self, Write};
 
+use plant_proc::{RigidBodyModel, VehicleParams};
 use rig_msgs::tick_time_s;
 
 use crate::sim::TickRecord;
@@ -66,6 +67,10 @@ pub const COLUMNS: &[&str] = &[
     "tau_x_achieved",
     "tau_y_achieved",
     "tau_z_achieved",
+    "thrust_applied",
+    "tau_x_applied",
+    "tau_y_applied",
+    "tau_z_applied",
     "wind_x",
     "wind_y",
     "wind_z",
@@ -83,10 +88,10 @@ pub const COLUMNS: &[&str] = &[
 ];
 
 /// Number of float columns after `tick`.
-const FLOAT_COLUMNS: usize = 59;
+const FLOAT_COLUMNS: usize = 63;
 const _: () = assert!(COLUMNS.len() == 1 + FLOAT_COLUMNS + 2);
 
-fn float_values(record: &TickRecord) -> [f64; FLOAT_COLUMNS] {
+fn float_values(record: &TickRecord, model: &RigidBodyModel) -> [f64; FLOAT_COLUMNS] {
     let truth = &record.plant.truth;
     let measured = &record.plant.measured;
     let debug = &record.command.debug;
@@ -103,6 +108,11 @@ fn float_values(record: &TickRecord) -> [f64; FLOAT_COLUMNS] {
     let meas = measured.euler_rpy_rad;
     let (z1, z2, z3) = (debug.eso_z1_rad, debug.eso_z2_rad_s, debug.eso_z3_rad_s2);
     let (torque_cmd, torque_ach) = (debug.torque_cmd_body_n_m, debug.torque_achieved_body_n_m);
+    // What the plant applies from k to k+1: its own rotor model at w1..w4.
+    // The `*_achieved` columns are the controller's mixer at its clamped
+    // set-points, which differ from it by the motor lag (and by any model
+    // error the scenario gives the controller).
+    let applied = model.rotor_wrench(&rotor);
     let (wind, force, torque) = (
         disturbance.wind_world_m_s,
         disturbance.force_world_n,
@@ -156,6 +166,10 @@ fn float_values(record: &TickRecord) -> [f64; FLOAT_COLUMNS] {
         torque_ach[0],
         torque_ach[1],
         torque_ach[2],
+        applied.thrust_n,
+        applied.torque_body_n_m.x,
+        applied.torque_body_n_m.y,
+        applied.torque_body_n_m.z,
         wind[0],
         wind[1],
         wind[2],
@@ -178,19 +192,24 @@ fn float_values(record: &TickRecord) -> [f64; FLOAT_COLUMNS] {
 /// Streams telemetry rows to a writer.
 pub struct TelemetryWriter<W: Write> {
     out: W,
+    /// The simulated vehicle, for the applied wrench.
+    model: RigidBodyModel,
 }
 
 impl<W: Write> TelemetryWriter<W> {
-    /// Writes the header line.
-    pub fn new(mut out: W) -> io::Result<Self> {
+    /// Writes the header line; `vehicle` is the simulated airframe.
+    pub fn new(mut out: W, vehicle: &VehicleParams) -> io::Result<Self> {
         writeln!(out, "{}", COLUMNS.join(","))?;
-        Ok(Self { out })
+        Ok(Self {
+            out,
+            model: RigidBodyModel::new(vehicle),
+        })
     }
 
     /// Writes the row of one tick.
     pub fn write(&mut self, record: &TickRecord) -> io::Result<()> {
         write!(self.out, "{}", record.plant.stamp.tick)?;
-        for value in float_values(record) {
+        for value in float_values(record, &self.model) {
             write!(self.out, ",{value}")?;
         }
         writeln!(
@@ -225,7 +244,7 @@ mod tests {
         let mut record = TickRecord::default();
         record.plant.stamp.tick = 7;
         record.plant.truth.position_world_m = [0.1, -2.0 / 3.0, 5.0];
-        let mut writer = TelemetryWriter::new(Vec::new()).unwrap();
+        let mut writer = TelemetryWriter::new(Vec::new(), &VehicleParams::default()).unwrap();
         writer.write(&record).unwrap();
         let text = String::from_utf8(writer.finish().unwrap()).unwrap();
         let row = text.lines().nth(1).unwrap();

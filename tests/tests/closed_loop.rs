@@ -180,3 +180,53 @@ fn readme_and_results_page_are_what_rig_report_generates() {
         assert!(summary.contains(&row), "no row {row} in {summary}");
     }
 }
+
+#[test]
+fn adrc_beats_the_equal_bandwidth_pid_on_every_torque_disturbance_it_observes() {
+    // The headline claim, from fresh runs rather than the README's table:
+    // on every shipped scenario with a torque disturbance and the observer
+    // fed the measured torque, ADRC's peak and RMS attitude errors on the
+    // focus axis are below the equal-bandwidth PID's. (Fed only the
+    // commanded torque with a 2× wrong b0, it is not: that scenario shows
+    // the failure, and is left out.)
+    use disturbance_proc::config::Channel;
+    let root = workspace_root();
+    let mut checked = Vec::new();
+    for file in scenario_files(&root.join("scenarios")).unwrap() {
+        let scenario = Scenario::load(&file).unwrap();
+        let torque = scenario.disturbance.events.iter().any(|event| {
+            matches!(
+                event.channel(),
+                Channel::TorqueX | Channel::TorqueY | Channel::TorqueZ
+            )
+        });
+        let observed = scenario.controller.adrc.observer_input
+            == controller_proc::config::ObserverInput::EscFeedback;
+        if !(torque && observed) {
+            continue;
+        }
+        let comparison = compare(&scenario, None, None).unwrap();
+        let ratios = comparison.ratios().unwrap();
+        let name = &scenario.scenario.name;
+        assert!(
+            ratios.peak_vs_pid < 1.0 && ratios.rms_vs_pid < 1.0,
+            "{name}: ADRC/PID peak {:.3}, RMS {:.3}",
+            ratios.peak_vs_pid,
+            ratios.rms_vs_pid
+        );
+        checked.push(name.clone());
+    }
+    checked.sort();
+    assert_eq!(
+        checked,
+        [
+            "hover-pulse",
+            "hover-pulse-inertia-minus50",
+            "hover-pulse-inertia-plus50",
+            "hover-sine",
+            "hover-step",
+            "hover-waves"
+        ],
+        "the torque-disturbance scenarios"
+    );
+}

@@ -67,8 +67,11 @@ pub(super) fn supervise(
     let mut telemetry = if options.telemetry {
         let file = File::create(&telemetry_path).map_err(output_error(&telemetry_path))?;
         Some(
-            TelemetryWriter::new(BufWriter::with_capacity(1 << 20, file))
-                .map_err(output_error(&telemetry_path))?,
+            TelemetryWriter::new(
+                BufWriter::with_capacity(1 << 20, file),
+                &run.scenario.vehicle,
+            )
+            .map_err(output_error(&telemetry_path))?,
         )
     } else {
         None
