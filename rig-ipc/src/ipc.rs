@@ -16,8 +16,9 @@
 //! service or peer, with iceoryx2's error as its source.
 
 use core::time::Duration;
+use std::os::unix::ffi::OsStrExt as _;
 
-use iceoryx2::node::NodeState;
+use iceoryx2::node::{NodeCleanupFailure, NodeState};
 use iceoryx2::port::listener::{Listener, ListenerWaitError};
 use iceoryx2::port::notifier::Notifier;
 use iceoryx2::port::publisher::Publisher;
@@ -90,10 +91,121 @@ pub fn cleanup_dead_nodes(config: &Config) -> Result<usize, IpcError> {
     .map_err(|source| IpcError::ListNodes { source })?;
     let count = dead.len();
     for view in dead {
-        view.try_remove_stale_resources()
-            .map_err(|source| IpcError::CleanupDeadNode { source })?;
+        match view.try_remove_stale_resources() {
+            // Another process cleaned it meanwhile.
+            Ok(_) | Err(NodeCleanupFailure::ResourcesAlreadyCleanedUp) => {}
+            Err(source) => return Err(IpcError::CleanupDeadNode { source }),
+        }
     }
     Ok(count)
+}
+
+/// Leaves nothing of rig `rig_id` behind once no process of it runs: the
+/// nodes of processes that died (as [`cleanup_dead_nodes`]), then, if no
+/// node of the rig is left, every file under the rig's prefix in
+/// `/dev/shm` and iceoryx2's directories. Those are what iceoryx2 does not
+/// remove itself: the domain's node counter (its global management
+/// segment, world-writable) after every run, and a service that a process
+/// killed while creating it left "in creation", which no later process can
+/// open (`HangsInCreation`). Returns how many files went.
+///
+/// The launcher calls it holding the rig id's lock, before its first node
+/// and after reaping every child: no other launcher can be using the domain
+/// then, and a process started by hand on it has a live node, which keeps
+/// everything in place.
+pub fn remove_leftovers(rig_id: &str) -> Result<usize, IpcError> {
+    let config = rig_config(rig_id)?;
+    // Best effort: iceoryx2 cannot clean a node whose process died while
+    // creating a service (it fails on the half-made service); the sweep
+    // below removes it with the rest.
+    let _ = cleanup_dead_nodes(&config);
+    let mut in_use = 0;
+    Node::<Transport>::list(&config, |state| {
+        // Alive, or not known to be dead: keep everything.
+        if !matches!(state, NodeState::Dead(_)) {
+            in_use += 1;
+        }
+        CallbackProgression::Continue
+    })
+    .map_err(|source| IpcError::ListNodes { source })?;
+    if in_use > 0 {
+        return Ok(0);
+    }
+    let root = std::path::PathBuf::from(std::ffi::OsStr::from_bytes(
+        config.global.root_path().as_bytes(),
+    ));
+    let prefix = rig_prefix(rig_id);
+    let ours = |path: &std::path::Path| {
+        path.file_name()
+            .is_some_and(|name| name.as_bytes().starts_with(prefix.as_bytes()))
+    };
+    let entries = |folder: &std::path::Path| -> Vec<std::path::PathBuf> {
+        std::fs::read_dir(folder)
+            .map(|entries| entries.flatten().map(|entry| entry.path()).collect())
+            .unwrap_or_default()
+    };
+    let mut doomed: Vec<std::path::PathBuf> = Vec::new();
+    for folder in [
+        std::path::PathBuf::from("/dev/shm"),
+        root.clone(),
+        root.join("services"),
+    ] {
+        doomed.extend(entries(&folder).into_iter().filter(|path| ours(path)));
+    }
+    // Beside its monitor files, a node's directory is named by its
+    // number; it is the rig's when its files are.
+    for node in entries(&root.join("nodes")) {
+        if ours(&node) || (node.is_dir() && entries(&node).iter().any(|path| ours(path))) {
+            doomed.push(node);
+        }
+    }
+    let mut removed = 0;
+    for path in doomed {
+        let result = if path.is_dir() {
+            std::fs::remove_dir_all(&path)
+        } else {
+            std::fs::remove_file(&path)
+        };
+        match result {
+            Ok(()) => removed += 1,
+            Err(error) if error.kind() == std::io::ErrorKind::NotFound => {}
+            Err(source) => return Err(IpcError::RemoveLeftover { path, source }),
+        }
+    }
+    Ok(removed)
+}
+
+/// Takes group and others' access away from every shared-memory file of
+/// rig `rig_id` that grants it. iceoryx2 creates the domain's node counter
+/// (its global management segment) readable and writable by everyone, so
+/// that processes of any user can share a domain; a rig's processes are
+/// all its launcher's user, and another user's process writing the counter
+/// could make two nodes share an ID. Returns how many files it changed.
+///
+/// The launcher calls it once its node (the first of the run) exists.
+pub fn restrict_to_owner(rig_id: &str) -> Result<usize, IpcError> {
+    use std::os::unix::fs::PermissionsExt as _;
+    let prefix = rig_prefix(rig_id);
+    let mut changed = 0;
+    let Ok(entries) = std::fs::read_dir("/dev/shm") else {
+        return Ok(0);
+    };
+    for entry in entries.flatten() {
+        if !entry.file_name().as_bytes().starts_with(prefix.as_bytes()) {
+            continue;
+        }
+        let path = entry.path();
+        let Ok(metadata) = entry.metadata() else {
+            continue;
+        };
+        let mode = metadata.permissions().mode();
+        if mode & 0o077 != 0 {
+            std::fs::set_permissions(&path, std::fs::Permissions::from_mode(mode & 0o700))
+                .map_err(|source| IpcError::Restrict { path, source })?;
+            changed += 1;
+        }
+    }
+    Ok(changed)
 }
 
 /// One process's iceoryx2 node.

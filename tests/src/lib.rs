@@ -90,26 +90,43 @@ pub fn unique_rig_id(test: &str) -> String {
     format!("t{}_{test}", std::process::id())
 }
 
-/// Removes what a rig id leaves in `/dev/shm` (its launcher lock included)
-/// and iceoryx2's root folder after all its processes have exited (the 16-byte global management
-/// segment persists by design; dead-node leftovers after kills).
-pub fn remove_rig_files(rig_id: &str) {
-    let _ = std::fs::remove_file(rig::launch::rig_lock_path(rig_id));
+/// Every file of rig `rig_id` in shared memory and in iceoryx2's
+/// directories: what a run must not leave behind. A node's directory
+/// (`nodes/<node id>/`, named by number) counts when a file in it is the
+/// rig's.
+pub fn rig_files_left(rig_id: &str) -> Vec<PathBuf> {
     let prefix = format!("rig_{rig_id}_");
-    let mut folders = vec![PathBuf::from("/dev/shm")];
+    let ours = |path: &Path| {
+        path.file_name()
+            .is_some_and(|name| name.to_string_lossy().starts_with(&prefix))
+    };
+    let entries = |folder: &Path| -> Vec<PathBuf> {
+        std::fs::read_dir(folder)
+            .map(|entries| entries.flatten().map(|entry| entry.path()).collect())
+            .unwrap_or_default()
+    };
     let root = std::env::temp_dir().join("iceoryx2");
-    folders.push(root.join("nodes"));
-    folders.push(root.join("services"));
-    for folder in folders {
-        let Ok(entries) = std::fs::read_dir(&folder) else {
-            continue;
-        };
-        for entry in entries.flatten() {
-            if entry.file_name().to_string_lossy().starts_with(&prefix) {
-                let path = entry.path();
-                let _ = std::fs::remove_file(&path).or_else(|_| std::fs::remove_dir_all(&path));
-            }
+    let mut left = Vec::new();
+    for folder in [
+        PathBuf::from("/dev/shm"),
+        root.clone(),
+        root.join("services"),
+    ] {
+        left.extend(entries(&folder).into_iter().filter(|path| ours(path)));
+    }
+    for node in entries(&root.join("nodes")) {
+        if ours(&node) || entries(&node).iter().any(|path| ours(path)) {
+            left.push(node);
         }
+    }
+    left
+}
+
+/// Removes every file of a rig id ([`rig_files_left`]): after a test that
+/// runs its processes without the launcher, which is what cleans up.
+pub fn remove_rig_files(rig_id: &str) {
+    for path in rig_files_left(rig_id) {
+        let _ = std::fs::remove_file(&path).or_else(|_| std::fs::remove_dir_all(&path));
     }
 }
 

@@ -10,8 +10,7 @@ use std::process::{Child, Command, Output, Stdio};
 use std::time::{Duration, Instant};
 
 use rig_tests::{
-    pids_of, remove_rig_files, rig_binary, rig_run, scenario_path, scratch_dir, sim_telemetry,
-    unique_rig_id,
+    pids_of, rig_binary, rig_run, scenario_path, scratch_dir, sim_telemetry, unique_rig_id,
 };
 
 const PROCESSES: [&str; 4] = [
@@ -67,6 +66,8 @@ fn assert_no_loop_allocations(timing: &serde_json::Value) {
     }
 }
 
+/// No process of the rig runs, and none of its files is left in shared
+/// memory or iceoryx2's directories.
 fn assert_nothing_left(rig_id: &str) {
     for process in PROCESSES {
         let left = pids_of(process, rig_id);
@@ -75,6 +76,8 @@ fn assert_nothing_left(rig_id: &str) {
             "{process} still running after the launcher exited: {left:?}"
         );
     }
+    let files = rig_tests::rig_files_left(rig_id);
+    assert!(files.is_empty(), "left behind: {files:?}");
 }
 
 #[test]
@@ -110,7 +113,6 @@ fn issue_3_lockstep_is_byte_identical_to_in_process_on_three_scenarios() {
         }
     }
     assert_nothing_left(&rig_id);
-    remove_rig_files(&rig_id);
     let _ = std::fs::remove_dir_all(dir);
 }
 
@@ -125,7 +127,7 @@ fn two_lockstep_runs_are_identical() {
     let a = std::fs::read(dir.join("a/telemetry.csv")).unwrap();
     let b = std::fs::read(dir.join("b/telemetry.csv")).unwrap();
     assert!(a == b, "two lockstep runs differ");
-    remove_rig_files(&rig_id);
+    assert_nothing_left(&rig_id);
     let _ = std::fs::remove_dir_all(dir);
 }
 
@@ -224,7 +226,7 @@ fn realtime_against_lockstep(
     // Realtime tick loops allocate nothing in steady state either, deadline
     // misses (and their warnings) included.
     assert_no_loop_allocations(&timing);
-    remove_rig_files(&rig_id);
+    assert_nothing_left(&rig_id);
     let _ = std::fs::remove_dir_all(dir);
     timing
 }
@@ -277,7 +279,6 @@ fn issue_13_forced_deadline_misses_allocate_nothing_in_any_process() {
     }
     assert_no_loop_allocations(&timing);
     assert_nothing_left(&rig_id);
-    remove_rig_files(&rig_id);
     let _ = std::fs::remove_dir_all(dir);
 }
 
@@ -346,7 +347,6 @@ fn issue_13_a_process_that_finishes_first_keeps_its_ports_for_the_late_ones() {
         "the bridge was not held across the end: {bridge}"
     );
     assert_nothing_left(&rig_id);
-    remove_rig_files(&rig_id);
     let _ = std::fs::remove_dir_all(dir);
 }
 
@@ -482,8 +482,8 @@ fn kill_9_of_each_process_is_diagnosed_and_the_next_run_starts_clean() {
         );
         assert_nothing_left(&rig_id);
     }
-    // The killed processes left dead iceoryx2 nodes behind; the next run
-    // cleans them up and runs normally.
+    // The launcher removed the killed processes' dead nodes before it
+    // exited (checked above): the next run starts normally.
     let output = run(
         &scenario_path("hover-pulse"),
         &dir.join("after"),
@@ -491,7 +491,7 @@ fn kill_9_of_each_process_is_diagnosed_and_the_next_run_starts_clean() {
         &[],
     );
     assert_success(&output);
-    remove_rig_files(&rig_id);
+    assert_nothing_left(&rig_id);
     let _ = std::fs::remove_dir_all(dir);
 }
 
@@ -531,7 +531,6 @@ fn a_stalled_process_is_named_within_its_timeout() {
         assert!(elapsed < Duration::from_secs(3), "{mode}: took {elapsed:?}");
         assert_nothing_left(&rig_id);
     }
-    remove_rig_files(&rig_id);
     let _ = std::fs::remove_dir_all(dir);
 }
 
@@ -567,7 +566,7 @@ fn rigs_with_different_ids_run_side_by_side() {
         );
     }
     for id in &ids {
-        remove_rig_files(id);
+        assert_nothing_left(id);
     }
     let _ = std::fs::remove_dir_all(dir);
 }
@@ -582,6 +581,18 @@ fn a_rig_id_in_use_is_refused_and_ctrl_c_stops_cleanly() {
     let first = spawn_run(&scenario, &first_out, &rig_id, &[]);
     let launcher_pid = first.id() as i32;
     wait_running("plant-proc", &rig_id, &first_out);
+    // While it runs, no file of the rig is open to other users (iceoryx2
+    // makes its domain's node counter world-writable; the launcher takes
+    // that back).
+    {
+        use std::os::unix::fs::PermissionsExt as _;
+        let files = rig_tests::rig_files_left(&rig_id);
+        assert!(files.len() > 10, "{files:?}");
+        for file in files {
+            let mode = std::fs::metadata(&file).unwrap().permissions().mode();
+            assert_eq!(mode & 0o022, 0, "{} is {mode:o}", file.display());
+        }
+    }
     let second = run(
         &scenario_path("hover-pulse"),
         &dir.join("second"),
@@ -602,13 +613,12 @@ fn a_rig_id_in_use_is_refused_and_ctrl_c_stops_cleanly() {
         "telemetry not flushed to a whole row"
     );
     assert_nothing_left(&rig_id);
-    remove_rig_files(&rig_id);
     let _ = std::fs::remove_dir_all(dir);
 }
 
 #[test]
 fn issue_3_a_rig_id_locked_by_a_starting_launcher_is_refused() {
-    use std::os::fd::AsRawFd;
+    use std::os::linux::net::SocketAddrExt as _;
     let _serial = serial();
     let rig_id = unique_rig_id("locked");
     let dir = scratch_dir("locked");
@@ -617,21 +627,23 @@ fn issue_3_a_rig_id_locked_by_a_starting_launcher_is_refused() {
     // rig's lock and nothing else of the rig exists yet, so only the lock
     // tells a second launcher (review of issue 3: two launchers started at
     // the same instant could both pass the live-node check).
-    let path = rig::launch::rig_lock_path(&rig_id);
-    let held = std::fs::File::create(&path).unwrap();
-    // SAFETY: flock on a descriptor owned by `held`.
-    let locked = unsafe { libc::flock(held.as_raw_fd(), libc::LOCK_EX | libc::LOCK_NB) };
-    assert_eq!(locked, 0, "cannot lock {}", path.display());
+    let name = rig::launch::rig_lock_name(&rig_id);
+    let address = std::os::unix::net::SocketAddr::from_abstract_name(name.as_bytes()).unwrap();
+    let held = std::os::unix::net::UnixListener::bind_addr(&address).unwrap();
     let refused = run(
         &scenario,
         &dir.join("refused"),
         &rig_id,
         &["--duration-s", "1.5"],
     );
-    assert_in_use(&refused, &rig_id, ": another launcher holds");
+    assert_in_use(
+        &refused,
+        &rig_id,
+        &format!(": another launcher holds its lock @{name}"),
+    );
     assert_nothing_left(&rig_id);
     // Released (as the kernel does when a launcher exits or is killed): the
-    // next run starts.
+    // next run starts, and frees the name when it ends.
     drop(held);
     let output = run(
         &scenario,
@@ -640,8 +652,9 @@ fn issue_3_a_rig_id_locked_by_a_starting_launcher_is_refused() {
         &["--duration-s", "1.5"],
     );
     assert_success(&output);
-    remove_rig_files(&rig_id);
-    assert!(!path.exists(), "{} left behind", path.display());
+    assert_nothing_left(&rig_id);
+    let again = std::os::unix::net::UnixListener::bind_addr(&address);
+    assert!(again.is_ok(), "@{name} still held: {again:?}");
     let _ = std::fs::remove_dir_all(dir);
 }
 
@@ -688,6 +701,24 @@ fn a_rig_id_with_live_nodes_and_no_launcher_is_refused() {
     let _ = orphan.kill();
     let _ = orphan.wait();
     assert_in_use(&refused, &rig_id, ": 1 live iceoryx2 node(s)");
-    remove_rig_files(&rig_id);
+    // The killed process's node is dead now: the next run of the id
+    // removes it, runs, and leaves nothing of the rig behind.
+    assert!(!rig_tests::rig_files_left(&rig_id).is_empty());
+    let next = run(
+        &scenario,
+        &dir.join("next"),
+        &rig_id,
+        &["--duration-s", "1.5"],
+    );
+    assert_success(&next);
+    // iceoryx2 cleans the dead node, unless the process died while
+    // creating a service: then the launcher removes the rig's files.
+    let stderr = String::from_utf8_lossy(&next.stderr);
+    assert!(
+        stderr.contains("removed 1 dead iceoryx2 node(s)")
+            || stderr.contains("could not clean a dead node"),
+        "{stderr}"
+    );
+    assert_nothing_left(&rig_id);
     let _ = std::fs::remove_dir_all(dir);
 }

@@ -78,6 +78,22 @@ pub enum IpcError {
         /// iceoryx2's error.
         source: NodeCleanupFailure,
     },
+    /// A shared-memory file of the rig could not be closed to other users.
+    #[error("cannot make {} private to its owner: {source}", path.display())]
+    Restrict {
+        /// The file.
+        path: std::path::PathBuf,
+        /// Why.
+        source: std::io::Error,
+    },
+    /// A file the rig left behind could not be removed.
+    #[error("cannot remove {}, left by an earlier run: {source}", path.display())]
+    RemoveLeftover {
+        /// The file or directory.
+        path: std::path::PathBuf,
+        /// Why.
+        source: std::io::Error,
+    },
     /// iceoryx2 refused a process's name as a node name.
     #[error("iceoryx2: node name {}: {source:?}", role.name())]
     NodeName {

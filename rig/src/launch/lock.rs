@@ -1,50 +1,43 @@
-//! One launcher per rig id: an `flock` held for the whole run.
+//! One launcher per rig id: a Unix socket bound in Linux's abstract
+//! namespace for the whole run.
+//!
+//! The kernel frees the name when the launcher exits or is killed, and
+//! nothing is left on disk: a lock file in `/dev/shm` could never be
+//! removed safely (unlinking it lets a third launcher lock a new file while
+//! a second still holds the old one), so every rig id used to leave one. The
+//! name is per network namespace: launchers in different network namespaces
+//! that share `/dev/shm` do not see each other's lock.
 
-use std::fs::File;
-use std::path::PathBuf;
+use std::os::linux::net::SocketAddrExt as _;
+use std::os::unix::net::{SocketAddr, UnixListener};
 
 use super::LaunchError;
 
-/// The lock file of rig `rig_id`. Deliberately outside the rig's
-/// `rig_<id>_` prefix, so clearing a rig's shared-memory files (after a
-/// crash, by hand) cannot unlink the lock of a run that is still going.
-pub fn rig_lock_path(rig_id: &str) -> PathBuf {
-    PathBuf::from(format!("/dev/shm/quadrig-launcher-{rig_id}.lock"))
+/// The lock's name in the abstract namespace (shown as `@name` by `ss -x`).
+/// Deliberately outside the rig's `rig_<id>_` prefix, so clearing a rig's
+/// shared-memory files cannot touch it.
+pub fn rig_lock_name(rig_id: &str) -> String {
+    format!("quadrig-launcher-{rig_id}")
 }
 
-/// Takes rig `rig_id`'s lock without waiting; held while the file lives.
-///
-/// The file is never removed by the launcher: unlinking a lock file lets a
-/// third launcher lock a new file while a second still holds the old one.
-/// It is opened read-only when it exists (`flock` needs no write access,
-/// so a lock file another user created still works).
-pub(super) fn lock_rig(rig_id: &str) -> Result<File, LaunchError> {
-    use std::os::fd::AsRawFd;
-    let path = rig_lock_path(rig_id);
+/// Takes rig `rig_id`'s lock without waiting; held while the socket lives.
+/// The socket is close-on-exec: the children do not hold it.
+pub(super) fn lock_rig(rig_id: &str) -> Result<UnixListener, LaunchError> {
+    let name = rig_lock_name(rig_id);
     let lock_error = |source| LaunchError::Lock {
         rig_id: rig_id.to_string(),
-        path: path.clone(),
+        name: name.clone(),
         source,
     };
-    let file = File::open(&path)
-        .or_else(|_| {
-            std::fs::OpenOptions::new()
-                .create(true)
-                .truncate(false)
-                .write(true)
-                .open(&path)
-        })
-        .map_err(lock_error)?;
-    // SAFETY: flock on a descriptor owned by `file`, which outlives the call.
-    if unsafe { libc::flock(file.as_raw_fd(), libc::LOCK_EX | libc::LOCK_NB) } != 0 {
-        let error = std::io::Error::last_os_error();
-        if error.raw_os_error() == Some(libc::EWOULDBLOCK) {
-            return Err(LaunchError::RigLocked {
+    let address = SocketAddr::from_abstract_name(name.as_bytes()).map_err(lock_error)?;
+    UnixListener::bind_addr(&address).map_err(|error| {
+        if error.kind() == std::io::ErrorKind::AddrInUse {
+            LaunchError::RigLocked {
                 rig_id: rig_id.to_string(),
-                path,
-            });
+                name: name.clone(),
+            }
+        } else {
+            lock_error(error)
         }
-        return Err(lock_error(error));
-    }
-    Ok(file)
+    })
 }

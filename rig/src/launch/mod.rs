@@ -1,7 +1,7 @@
 //! `rig run`: the multi-process rig.
 //!
-//! The launcher takes the rig id's lock (an `flock` on
-//! `/dev/shm/quadrig-launcher-<id>.lock`, held for the whole run and released by
+//! The launcher takes the rig id's lock (the abstract Unix socket
+//! `@quadrig-launcher-<id>`, held for the whole run and released by
 //! the kernel however the launcher ends, `kill -9` included, so two
 //! launchers started at the same instant cannot both pass the in-use check),
 //! cleans what crashed runs of this rig id left behind, opens
@@ -39,7 +39,7 @@ use std::time::Duration;
 
 use iceoryx2::node::NodeState;
 use iceoryx2::prelude::*;
-pub use lock::rig_lock_path;
+pub use lock::rig_lock_name;
 pub use report::{EscLinkJson, LatencyJson, ProcessTimingJson, RunTiming};
 use rig_ipc::ipc::{self, RigNode, SUBSCRIBER_BUFFER, Transport};
 use rig_msgs::{BadCode, Health, ProcessRole, RecorderProgress, RunControl, RunMode, services};
@@ -106,14 +106,13 @@ pub enum LaunchError {
     },
     /// Another launcher holds this rig id's lock.
     #[error(
-        "rig id `{rig_id}` is in use: another launcher holds {} (another `rig run --rig-id {rig_id}`?)",
-        path.display()
+        "rig id `{rig_id}` is in use: another launcher holds its lock @{name} (another `rig run --rig-id {rig_id}`?)"
     )]
     RigLocked {
         /// The rig id (`--rig-id`).
         rig_id: String,
-        /// The lock file ([`rig_lock_path`]).
-        path: PathBuf,
+        /// The lock's abstract socket name ([`rig_lock_name`]).
+        name: String,
     },
     /// The ESC calibration file is unreadable, malformed or does not cover
     /// every motor.
@@ -123,13 +122,14 @@ pub enum LaunchError {
     /// the text says what is needed.
     #[error("--no-esc-sim (real ESCs) {0}")]
     RealEscs(&'static str),
-    /// The rig id's lock file could not be opened, created or locked.
-    #[error("cannot lock rig id `{rig_id}` with {}: {source}", path.display())]
+    /// The rig id's lock could not be taken for another reason than
+    /// another launcher holding it.
+    #[error("cannot lock rig id `{rig_id}` with the abstract socket @{name}: {source}")]
     Lock {
         /// The rig id (`--rig-id`).
         rig_id: String,
-        /// The lock file ([`rig_lock_path`]).
-        path: PathBuf,
+        /// The lock's abstract socket name ([`rig_lock_name`]).
+        name: String,
         /// The I/O error.
         #[source]
         source: std::io::Error,
@@ -439,12 +439,20 @@ pub fn launch(options: LaunchOptions<'_>) -> Result<RunOutcome, LaunchError> {
     let config = ipc::rig_config(&run.plan.rig_id)?;
     // Held until this function returns, after every child is reaped.
     let _rig_lock = lock_rig(&run.plan.rig_id)?;
-    let cleaned = ipc::cleanup_dead_nodes(&config)?;
-    if cleaned > 0 {
-        eprintln!(
+    // Dropped before the lock, after every node and port of the launcher:
+    // whichever way the launch ends, nothing of the rig stays behind.
+    let _leftovers = Leftovers(&run.plan.rig_id);
+    match ipc::cleanup_dead_nodes(&config) {
+        Ok(0) => {}
+        Ok(cleaned) => eprintln!(
             "rig: removed {cleaned} dead iceoryx2 node(s) left by an earlier run of rig id `{}`",
             run.plan.rig_id
-        );
+        ),
+        // The files go below, once no live node is found.
+        Err(error) => eprintln!(
+            "rig: iceoryx2 could not clean a dead node of rig id `{}` ({error}): removing its files",
+            run.plan.rig_id
+        ),
     }
     let mut alive = 0;
     Node::<Transport>::list(&config, |state| {
@@ -461,12 +469,24 @@ pub fn launch(options: LaunchOptions<'_>) -> Result<RunOutcome, LaunchError> {
             prefix: ipc::rig_prefix(&run.plan.rig_id),
         });
     }
+    // Nothing of the rig runs: what a process killed mid-creation left
+    // (a service no one could open again) goes before the first node.
+    let removed = ipc::remove_leftovers(&run.plan.rig_id)?;
+    if removed > 0 {
+        eprintln!(
+            "rig: removed {removed} file(s) left in shared memory by an earlier run of rig id `{}`",
+            run.plan.rig_id
+        );
+    }
 
     std::fs::create_dir_all(options.out_dir).map_err(output_error(options.out_dir))?;
     let logs_dir = options.out_dir.join("logs");
     std::fs::create_dir_all(&logs_dir).map_err(output_error(&logs_dir))?;
 
     let node = RigNode::new(&run.plan.rig_id, ProcessRole::Launcher)?;
+    // Its node made the domain's world-writable node counter: the rig's
+    // other processes are this user's.
+    ipc::restrict_to_owner(&run.plan.rig_id)?;
     let mut recorder = Recorder::new(&node)?;
     let health = node.subscriber::<Health>(services::HEALTH, SUBSCRIBER_BUFFER)?;
     let control = node.publisher::<RunControl>(services::RUN_CONTROL)?;
@@ -547,13 +567,20 @@ pub fn launch(options: LaunchOptions<'_>) -> Result<RunOutcome, LaunchError> {
         write_json(&options_out_dir.join("timing.json"), &outcome.timing)?;
     }
     surface_warnings(&processes);
-    drop((recorder, health, control, progress_out, inbox, wakers, node));
-    // Killed children leave dead nodes behind; clean them now rather than at
-    // the next run of this id.
-    if let Err(error) = ipc::cleanup_dead_nodes(&config) {
-        eprintln!("rig: warning: cleaning up dead iceoryx2 nodes: {error}");
-    }
     result
+}
+
+/// On drop, [`ipc::remove_leftovers`] of the rig id: killed children
+/// leave dead nodes behind, and every run the domain's node counter; both
+/// go now rather than stay until the next run of this id (or for ever).
+struct Leftovers<'a>(&'a str);
+
+impl Drop for Leftovers<'_> {
+    fn drop(&mut self) {
+        if let Err(error) = ipc::remove_leftovers(self.0) {
+            eprintln!("rig: warning: cleaning up the rig's shared memory: {error}");
+        }
+    }
 }
 
 pub(super) fn write_json(path: &Path, value: &impl Serialize) -> Result<(), LaunchError> {
