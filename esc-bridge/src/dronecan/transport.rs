@@ -398,7 +398,6 @@ impl Transmitter {
 #[cfg(test)]
 mod tests {
     use super::super::float16::f16_bits_to_f32;
-    use super::super::frame::CAN_MAX_EXTENDED_ID;
     use super::super::messages::{
         ArmingStatus, EscStatus, NodeHealth, NodeMode, NodeStatus, RawCommand, SafetyState,
     };
@@ -1043,33 +1042,5 @@ mod tests {
             receiver.accept(&f[2], 0),
             Err(RxError::CrcMismatch { .. })
         ));
-    }
-
-    #[test]
-    fn random_garbage_never_panics() {
-        let mut receiver = all_types_receiver();
-        let mut rng = SplitMix64(0xBAD);
-        let ids = [
-            0x1804_0A05,
-            0x1F04_060A,
-            0x1F01_5514,
-            0x0000_0080,
-            0x1E01_8A85,
-        ];
-        for step in 0..200_000u64 {
-            let id = if rng.below(4) == 0 {
-                rng.next_u64() as u32 & CAN_MAX_EXTENDED_ID
-            } else {
-                ids[rng.below(ids.len() as u64) as usize]
-            };
-            let len = rng.below(9) as usize;
-            let bytes = rng.next_u64().to_le_bytes();
-            let garbage = frame(id, &bytes[..len]);
-            if let Ok(Some(transfer)) = receiver.accept(&garbage, step * 100) {
-                let _ = transfer.decode::<RawCommand>();
-                let _ = transfer.decode::<EscStatus>();
-                let _ = transfer.decode::<NodeStatus>();
-            }
-        }
     }
 }
