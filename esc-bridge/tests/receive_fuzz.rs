@@ -171,6 +171,8 @@ fn a_million_hostile_frames_never_panic_and_rejected_ones_change_nothing() {
             let known = knowledge(&mut bridge);
             bridge.accept(&Received::Frame(*frame), TICK, 0);
             prop_assert_eq!(bridge.stats().frames_received, received + 1);
+            // Never counted as more than one rejection.
+            prop_assert!(rejections(bridge.stats()) <= rejected + 1);
             if rejections(bridge.stats()) > rejected {
                 prop_assert_eq!(
                     &knowledge(&mut bridge),

@@ -141,6 +141,8 @@ pub struct Quadrotor {
     rotor_speed_rad_s: [f64; MOTOR_COUNT],
     specific_force_body_m_s2: Vector3<f64>,
     contact: ContactState,
+    /// The last step ended pressed against the surface, on the gear.
+    on_gear: bool,
 }
 
 impl Quadrotor {
@@ -181,6 +183,7 @@ impl Quadrotor {
             rotor_speed_rad_s,
             specific_force_body_m_s2,
             contact: ContactState::default(),
+            on_gear: false,
         })
     }
 
@@ -227,9 +230,10 @@ impl Quadrotor {
     pub fn step(&mut self, inputs: &StepInputs, dt_s: f64) -> ContactState {
         let before = self.state;
         let was_in_contact = self.contact.is_in_contact();
+        let was_on_gear = self.on_gear;
         let substep_s = dt_s / f64::from(self.substeps);
         for _ in 0..self.substeps {
-            self.state = if was_in_contact {
+            self.state = if was_on_gear {
                 self.model
                     .rk4_step_on_gear(&self.state, &inputs.forces, substep_s)
             } else {
@@ -237,7 +241,7 @@ impl Quadrotor {
             };
         }
         self.rotor_speed_rad_s = inputs.forces.rotor_speed_rad_s;
-        self.resolve_contact(&inputs.surface, was_in_contact.then_some((&before, dt_s)));
+        self.resolve_contact(&inputs.surface, was_on_gear.then_some((&before, dt_s)));
         self.contact.touchdown = u8::from(self.contact.is_in_contact() && !was_in_contact);
         let wrench = self.model.rotor_wrench(&inputs.forces.rotor_speed_rad_s);
         self.specific_force_body_m_s2 = self
@@ -248,13 +252,15 @@ impl Quadrotor {
     }
 
     /// Puts the vehicle back on `surface` if it went below it. `held` is
-    /// the state before the step, and the step, when it began in contact:
+    /// the state before the step, and the step, when it began on the gear
+    /// (the last step ended pressed against the surface):
     /// pressed against the surface, the vehicle then keeps that state's
     /// horizontal position, roll and pitch exactly (the step's integration
     /// would otherwise creep them by ½·a·dt² a tick while the rates are
     /// zeroed), and turns only in yaw, at its yaw rate.
     fn resolve_contact(&mut self, surface: &SurfaceSample, held: Option<(&RigidBodyState, f64)>) {
         let floor_m = surface.height_m + self.landing_gear_height_m;
+        self.on_gear = false;
         let state = &mut self.state;
         if state.position_world_m.z > floor_m {
             self.contact.in_contact = 0;
@@ -272,6 +278,7 @@ impl Quadrotor {
             state.velocity_world_m_s = Vector3::new(0.0, 0.0, surface.vertical_velocity_m_s);
             state.body_rate_rad_s.x = 0.0;
             state.body_rate_rad_s.y = 0.0;
+            self.on_gear = true;
             if let Some((before, dt_s)) = held {
                 state.position_world_m.x = before.position_world_m.x;
                 state.position_world_m.y = before.position_world_m.y;

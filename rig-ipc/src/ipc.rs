@@ -1,6 +1,6 @@
 //! iceoryx2 plumbing shared by the rig's processes and the launcher.
 //!
-//! Every rig instance lives under its own iceoryx2 prefix `rig_<id>_`, so
+//! Every rig instance lives under its own iceoryx2 prefix `rig_<id>.`, so
 //! rigs with different ids never share a segment, a service or a node
 //! registry. Every service is opened with the same quality-of-service limits
 //! from this one module (`open_or_create`), so whichever process comes first
@@ -62,9 +62,12 @@ pub fn validate_rig_id(rig_id: &str) -> Result<(), InvalidRigId> {
     }
 }
 
-/// The iceoryx2 prefix of a rig.
+/// The iceoryx2 prefix of a rig. It ends in `.`, which a rig id cannot
+/// contain: with `_`, the prefix of rig `bench` (`rig_bench_`) would also
+/// begin every name of rig `bench_1`, and cleaning one would touch the
+/// other's files.
 pub fn rig_prefix(rig_id: &str) -> String {
-    format!("rig_{rig_id}_")
+    format!("rig_{rig_id}.")
 }
 
 /// iceoryx2 configuration of rig `rig_id`.
@@ -440,6 +443,6 @@ mod tests {
             error.to_string(),
             "rig id `Rig/1` is not allowed (1 to 32 characters from a-z, 0-9, '_' and '-')"
         );
-        assert_eq!(rig_prefix("7"), "rig_7_");
+        assert_eq!(rig_prefix("7"), "rig_7.");
     }
 }

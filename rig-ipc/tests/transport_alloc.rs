@@ -66,7 +66,7 @@ fn tick_loop_transport_allocations() {
             if entry
                 .file_name()
                 .to_string_lossy()
-                .starts_with(&format!("rig_{rig_id}_"))
+                .starts_with(&rig_ipc::ipc::rig_prefix(&rig_id))
             {
                 let _ = std::fs::remove_file(entry.path());
             }

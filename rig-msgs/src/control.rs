@@ -12,7 +12,7 @@ use iceoryx2::prelude::ZeroCopySend;
 
 use crate::{Stamp, Stamped};
 
-/// Service names, relative to the rig's iceoryx2 prefix (`rig_<id>_`), so
+/// Service names, relative to the rig's iceoryx2 prefix (`rig_<id>.`), so
 /// several rigs run side by side without sharing anything.
 pub mod services {
     /// [`crate::PlantState`], published by the plant.

@@ -95,7 +95,7 @@ pub fn unique_rig_id(test: &str) -> String {
 /// (`nodes/<node id>/`, named by number) counts when a file in it is the
 /// rig's.
 pub fn rig_files_left(rig_id: &str) -> Vec<PathBuf> {
-    let prefix = format!("rig_{rig_id}_");
+    let prefix = rig_ipc::ipc::rig_prefix(rig_id);
     let ours = |path: &Path| {
         path.file_name()
             .is_some_and(|name| name.to_string_lossy().starts_with(&prefix))

@@ -589,7 +589,11 @@ fn a_rig_id_in_use_is_refused_and_ctrl_c_stops_cleanly() {
         let files = rig_tests::rig_files_left(&rig_id);
         assert!(files.len() > 10, "{files:?}");
         for file in files {
-            let mode = std::fs::metadata(&file).unwrap().permissions().mode();
+            // A file may go between the listing and this look.
+            let Ok(metadata) = std::fs::metadata(&file) else {
+                continue;
+            };
+            let mode = metadata.permissions().mode();
             assert_eq!(mode & 0o022, 0, "{} is {mode:o}", file.display());
         }
     }
@@ -682,7 +686,7 @@ fn a_rig_id_with_live_nodes_and_no_launcher_is_refused() {
         .spawn()
         .expect("spawn plant-proc");
     let nodes = std::env::temp_dir().join("iceoryx2/nodes");
-    let prefix = format!("rig_{rig_id}_");
+    let prefix = rig_ipc::ipc::rig_prefix(&rig_id);
     let deadline = Instant::now() + Duration::from_secs(10);
     while !std::fs::read_dir(&nodes).is_ok_and(|entries| {
         entries

@@ -61,7 +61,7 @@ pub enum IpcError {
     /// iceoryx2 refused the rig's prefix as a file name.
     #[error("iceoryx2: prefix {prefix}: {source:?}")]
     Prefix {
-        /// The prefix, `rig_<id>_`.
+        /// The prefix, `rig_<id>.`.
         prefix: String,
         /// iceoryx2's error.
         source: SemanticStringError,

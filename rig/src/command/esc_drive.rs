@@ -216,12 +216,50 @@ pub fn run<B: CanBus, C: FnMut() -> u64>(
     match outcome {
         Ok(outcome) => outcome,
         Err(panic) => {
-            let _ = std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| {
+            let stopped = std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| {
                 drive_loop(node, drive, true)
             }));
+            if stopped.is_err() {
+                // The drive itself is broken: zeros to every index, then
+                // disarm, built without it.
+                eprintln!("rig: the stop sequence failed too; sending zeros and disarm directly");
+                emergency_stop(node);
+            }
             std::panic::resume_unwind(panic)
         }
     }
+}
+
+/// Zero throttle to all 20 ESC indices for [`esc_bridge::bridge::ZERO_HOLD_US`]
+/// at the drive's command rate, then ArmingStatus DISARMED and SafetyState
+/// SAFETY_ON; errors ignored (nothing is left to report them to).
+fn emergency_stop<B: CanBus, C: FnMut() -> u64>(node: &mut BusNode<B, C>) {
+    let (Ok(command_priority), Ok(arming_priority)) = (
+        Priority::new(COMMAND_PRIORITY),
+        Priority::new(ARMING_PRIORITY),
+    ) else {
+        return;
+    };
+    let zeros = esc_bridge::dronecan::RawCommand::new(&[0; 20]).unwrap_or_default();
+    let start = std::time::Instant::now();
+    while start.elapsed() < std::time::Duration::from_micros(esc_bridge::bridge::ZERO_HOLD_US) {
+        let _ = node.broadcast(&zeros, command_priority);
+        std::thread::sleep(std::time::Duration::from_micros(
+            esc_bridge::motor_drive::COMMAND_PERIOD_US,
+        ));
+    }
+    let _ = node.broadcast(
+        &ArmingStatus {
+            status: ArmingStatus::DISARMED,
+        },
+        arming_priority,
+    );
+    let _ = node.broadcast(
+        &SafetyState {
+            status: SafetyState::SAFETY_ON,
+        },
+        arming_priority,
+    );
 }
 
 /// [`run`]'s loop; with `stopping` the stop sequence from the first step.
@@ -292,6 +330,12 @@ fn drive_loop<B: CanBus, C: FnMut() -> u64>(
             }
             continue;
         }
+        if stopping {
+            // After a panic: send the stop sequence, read nothing.
+            let wait_us = next_us.saturating_sub(node.now_us());
+            std::thread::sleep(std::time::Duration::from_micros(wait_us.min(1_000)));
+            continue;
+        }
         match node.next_transfer(next_us) {
             Ok(Some((transfer, at_us))) => {
                 if transfer.port() == Port::Message(EscStatus::DATA_TYPE_ID)
@@ -360,6 +404,8 @@ mod tests {
         sent: usize,
         panic_after: usize,
         panicked: bool,
+        /// When each frame was sent, in order.
+        sent_at: std::rc::Rc<std::cell::RefCell<Vec<std::time::Instant>>>,
     }
 
     impl CanBus for PanicsOnce {
@@ -369,6 +415,7 @@ mod tests {
 
         fn send(&mut self, frame: &esc_bridge::dronecan::CanFrame) -> Result<(), LinkError> {
             self.sent += 1;
+            self.sent_at.borrow_mut().push(std::time::Instant::now());
             self.bus.send(frame)
         }
 
@@ -396,11 +443,13 @@ mod tests {
     #[test]
     fn a_panic_mid_drive_still_ends_in_zeros_then_disarm() {
         let (ours, mut theirs) = LoopbackBus::pair();
+        let sent_at = std::rc::Rc::new(std::cell::RefCell::new(Vec::new()));
         let bus = PanicsOnce {
             bus: ours,
             sent: 0,
             panic_after: 60,
             panicked: false,
+            sent_at: sent_at.clone(),
         };
         let own =
             esc_bridge::bus_node::quadrig_node(NodeId::new(127).unwrap(), "esc-test").unwrap();
@@ -427,10 +476,17 @@ mod tests {
             (SafetyState::DATA_TYPE_ID, SafetyState::SIGNATURE),
         ]);
         let mut heard = Vec::new();
+        // Every message here is one frame: frame i was sent at sent_at[i].
+        let mut times = Vec::new();
+        let sent_at = sent_at.borrow();
+        let mut index = 0;
         while let Ok(Some(Received::Frame(frame))) = theirs.receive(Default::default()) {
+            let at = sent_at[index];
+            index += 1;
             let Ok(Some(transfer)) = receiver.accept(&frame, 0) else {
                 continue;
             };
+            times.push(at);
             heard.push(match transfer.data_type_id() {
                 Some(RawCommand::DATA_TYPE_ID) => {
                     let command: RawCommand = transfer.decode().unwrap();
@@ -447,8 +503,8 @@ mod tests {
             .iter()
             .position(|h| matches!(h, Heard::Command(slots) if slots[1] > 0))
             .expect("a throttle before the panic");
-        // Then zeros (300 ms at 1 kHz, give or take the period), then
-        // disarm and safety on, and nothing else.
+        // Then zeros for at least 300 ms of the sender's clock, then disarm
+        // and safety on, and nothing else.
         let tail = &heard[driving..];
         let last_throttle = tail
             .iter()
@@ -459,7 +515,13 @@ mod tests {
             .iter()
             .take_while(|h| **h == Heard::Command(vec![0; 4]))
             .count();
-        assert!(zeros >= 250, "{zeros} zero commands: {after:?}");
+        assert!(zeros >= 2, "{zeros} zero commands: {after:?}");
+        let first_zero = driving + last_throttle + 1;
+        let held = times[first_zero + zeros] - times[first_zero];
+        assert!(
+            held >= std::time::Duration::from_micros(esc_bridge::bridge::MIN_ZERO_US),
+            "zeros for {held:?} only"
+        );
         // The disarm, as many times as the sequence repeats it.
         let disarms = &after[zeros..];
         assert!(!disarms.is_empty(), "{after:?}");

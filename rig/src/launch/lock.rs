@@ -14,7 +14,7 @@ use std::os::unix::net::{SocketAddr, UnixListener};
 use super::LaunchError;
 
 /// The lock's name in the abstract namespace (shown as `@name` by `ss -x`).
-/// Deliberately outside the rig's `rig_<id>_` prefix, so clearing a rig's
+/// Deliberately outside the rig's `rig_<id>.` prefix, so clearing a rig's
 /// shared-memory files cannot touch it.
 pub fn rig_lock_name(rig_id: &str) -> String {
     format!("quadrig-launcher-{rig_id}")

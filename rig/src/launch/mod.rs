@@ -101,7 +101,7 @@ pub enum LaunchError {
         rig_id: String,
         /// Number of live nodes found.
         alive: usize,
-        /// The rig id's iceoryx2 prefix, `rig_<id>_`.
+        /// The rig id's iceoryx2 prefix, `rig_<id>.`.
         prefix: String,
     },
     /// Another launcher holds this rig id's lock.
@@ -471,12 +471,14 @@ pub fn launch(options: LaunchOptions<'_>) -> Result<RunOutcome, LaunchError> {
     }
     // Nothing of the rig runs: what a process killed mid-creation left
     // (a service no one could open again) goes before the first node.
-    let removed = ipc::remove_leftovers(&run.plan.rig_id)?;
-    if removed > 0 {
-        eprintln!(
+    match ipc::remove_leftovers(&run.plan.rig_id) {
+        Ok(0) => {}
+        Ok(removed) => eprintln!(
             "rig: removed {removed} file(s) left in shared memory by an earlier run of rig id `{}`",
             run.plan.rig_id
-        );
+        ),
+        // Another user's file, say: a clash shows when the node is made.
+        Err(error) => eprintln!("rig: warning: {error}"),
     }
 
     std::fs::create_dir_all(options.out_dir).map_err(output_error(options.out_dir))?;
@@ -486,7 +488,9 @@ pub fn launch(options: LaunchOptions<'_>) -> Result<RunOutcome, LaunchError> {
     let node = RigNode::new(&run.plan.rig_id, ProcessRole::Launcher)?;
     // Its node made the domain's world-writable node counter: the rig's
     // other processes are this user's.
-    ipc::restrict_to_owner(&run.plan.rig_id)?;
+    if let Err(error) = ipc::restrict_to_owner(&run.plan.rig_id) {
+        eprintln!("rig: warning: {error}");
+    }
     let mut recorder = Recorder::new(&node)?;
     let health = node.subscriber::<Health>(services::HEALTH, SUBSCRIBER_BUFFER)?;
     let control = node.publisher::<RunControl>(services::RUN_CONTROL)?;
