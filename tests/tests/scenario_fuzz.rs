@@ -165,6 +165,19 @@ fn check(text: &str, label: &Path) -> Result<Option<String>, TestCaseError> {
     }
 }
 
+/// `rig sim FILE`, its output in `dir/out`.
+fn rig_sim(file: &Path, dir: &Path) -> std::process::Output {
+    Command::new(rig_binary())
+        .args([
+            "sim",
+            file.to_str().unwrap(),
+            "--out",
+            dir.join("out").to_str().unwrap(),
+        ])
+        .output()
+        .unwrap()
+}
+
 #[test]
 fn mutated_shipped_scenarios_are_accepted_or_refused_in_one_line_never_a_panic() {
     let root = workspace_root();
@@ -205,15 +218,7 @@ fn mutated_shipped_scenarios_are_accepted_or_refused_in_one_line_never_a_panic()
     for (index, (text, error)) in refusals.iter().enumerate() {
         let path = dir.join(format!("mutated-{index}.toml"));
         std::fs::write(&path, text).unwrap();
-        let output = Command::new(rig_binary())
-            .args([
-                "sim",
-                path.to_str().unwrap(),
-                "--out",
-                dir.join("out").to_str().unwrap(),
-            ])
-            .output()
-            .unwrap();
+        let output = rig_sim(&path, &dir);
         let stderr = String::from_utf8_lossy(&output.stderr);
         assert_eq!(output.status.code(), Some(2), "{stderr}");
         let expected = error.replacen("mutated.toml", path.to_str().unwrap(), 1);
@@ -246,15 +251,7 @@ fn empty_non_utf8_and_huge_files_are_refused_in_one_line() {
     for (name, bytes, needle) in cases {
         let path = dir.join(format!("{name}.toml"));
         std::fs::write(&path, &bytes).unwrap();
-        let output = Command::new(rig_binary())
-            .args([
-                "sim",
-                path.to_str().unwrap(),
-                "--out",
-                dir.join("out").to_str().unwrap(),
-            ])
-            .output()
-            .unwrap();
+        let output = rig_sim(&path, &dir);
         let stderr = String::from_utf8_lossy(&output.stderr);
         assert_eq!(output.status.code(), Some(2), "{name}: {stderr}");
         assert_eq!(stderr.trim_end().lines().count(), 1, "{name}: {stderr}");
