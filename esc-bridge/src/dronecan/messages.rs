@@ -68,10 +68,9 @@ pub(super) fn expect_exact_length(payload: &[u8], expected: usize) -> Result<(),
 /// tail array optimisation applies: no length prefix, the receiver derives
 /// the count from the payload length. Four commands fill exactly 7 bytes
 /// (one frame); five or more need a multi-frame transfer.
-#[derive(Clone, Copy, Default)]
+#[derive(Clone, Copy, Default, PartialEq, Eq)]
 pub struct RawCommand {
-    commands: [i16; RawCommand::MAX_COMMANDS],
-    len: u8,
+    commands: EscSlots<i16>,
 }
 
 impl RawCommand {
@@ -86,31 +85,23 @@ impl RawCommand {
     /// Up to 20 commands, stored as given; values outside int14 are
     /// saturated when encoded.
     pub fn new(commands: &[i16]) -> Result<Self, EncodeError> {
-        let (commands, len) = store_slots(commands)?;
-        Ok(Self { commands, len })
+        Ok(Self {
+            commands: EscSlots::new(commands)?,
+        })
     }
 
     /// The commands, slot i for ESC index i (as given to [`Self::new`], or
     /// as decoded).
     pub fn commands(&self) -> &[i16] {
-        self.commands.get(..usize::from(self.len)).unwrap_or(&[])
+        self.commands.as_slice()
     }
 }
 
-// Equality and Debug look at the commands only, not the unused storage.
 impl fmt::Debug for RawCommand {
     fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
         f.debug_tuple("RawCommand").field(&self.commands()).finish()
     }
 }
-
-impl PartialEq for RawCommand {
-    fn eq(&self, other: &Self) -> bool {
-        self.commands() == other.commands()
-    }
-}
-
-impl Eq for RawCommand {}
 
 impl Message for RawCommand {
     const DATA_TYPE_ID: u16 = 1030;
@@ -118,43 +109,81 @@ impl Message for RawCommand {
     const MAX_PAYLOAD_BYTES: usize = (Self::MAX_COMMANDS * Self::COMMAND_BITS as usize).div_ceil(8);
 
     fn encode(&self, out: &mut [u8]) -> Result<usize, EncodeError> {
+        self.commands.encode(out, Self::COMMAND_BITS)
+    }
+
+    fn decode(payload: &[u8]) -> Result<Self, DecodeError> {
+        Ok(Self {
+            commands: EscSlots::decode(payload, Self::COMMAND_BITS)?,
+        })
+    }
+}
+
+/// An ESC-indexed array of signed integers (RawCommand's `int14[<=20]`,
+/// RPMCommand's `int18[<=20]`), the last field of its message: stored in 20
+/// slots with its length, encoded without a length prefix (tail array
+/// optimisation). Equality looks at the used slots only.
+#[derive(Clone, Copy, Default)]
+struct EscSlots<T> {
+    values: [T; RawCommand::MAX_COMMANDS],
+    len: u8,
+}
+
+impl<T: Copy + Default + Into<i64> + TryFrom<i64>> EscSlots<T> {
+    fn new(values: &[T]) -> Result<Self, EncodeError> {
+        let mut stored = [T::default(); RawCommand::MAX_COMMANDS];
+        let destination = stored
+            .get_mut(..values.len())
+            .ok_or(EncodeError::ArrayTooLong {
+                len: values.len(),
+                capacity: RawCommand::MAX_COMMANDS,
+            })?;
+        destination.copy_from_slice(values);
+        Ok(Self {
+            values: stored,
+            len: values.len() as u8,
+        })
+    }
+
+    fn as_slice(&self) -> &[T] {
+        self.values.get(..usize::from(self.len)).unwrap_or(&[])
+    }
+
+    /// Each value as a `bits`-wide signed integer, saturated.
+    fn encode(&self, out: &mut [u8], bits: u8) -> Result<usize, EncodeError> {
         let mut writer = BitWriter::new(out);
-        for &command in self.commands() {
-            writer.write_signed_saturated(i64::from(command), Self::COMMAND_BITS)?;
+        for &value in self.as_slice() {
+            writer.write_signed_saturated(value.into(), bits)?;
         }
         Ok(writer.finish())
     }
 
-    fn decode(payload: &[u8]) -> Result<Self, DecodeError> {
-        let count = tail_array_count(payload, Self::COMMAND_BITS)?;
+    /// As many `bits`-wide values as the payload holds.
+    fn decode(payload: &[u8], bits: u8) -> Result<Self, DecodeError> {
+        let count = tail_array_count(payload, bits)?;
         let mut reader = BitReader::new(payload);
-        let mut commands = [0i16; Self::MAX_COMMANDS];
-        for command in commands.iter_mut().take(count) {
-            // An int14 always fits an i16.
-            *command = reader.read_signed(Self::COMMAND_BITS)? as i16;
+        let mut values = [T::default(); RawCommand::MAX_COMMANDS];
+        for value in values.iter_mut().take(count) {
+            // `bits` (14, 18) is narrower than `T` (i16, i32): it always fits.
+            *value = T::try_from(reader.read_signed(bits)?).unwrap_or_default();
         }
         Ok(Self {
-            commands,
+            values,
             len: count as u8,
         })
     }
 }
 
-/// The ESC-indexed arrays (RawCommand's and RPMCommand's, `[<=20]`):
-/// `values` in 20 slots, and how many.
-fn store_slots<T: Copy + Default>(
-    values: &[T],
-) -> Result<([T; RawCommand::MAX_COMMANDS], u8), EncodeError> {
-    let mut stored = [T::default(); RawCommand::MAX_COMMANDS];
-    let destination = stored
-        .get_mut(..values.len())
-        .ok_or(EncodeError::ArrayTooLong {
-            len: values.len(),
-            capacity: RawCommand::MAX_COMMANDS,
-        })?;
-    destination.copy_from_slice(values);
-    Ok((stored, values.len() as u8))
+impl<T: PartialEq> PartialEq for EscSlots<T> {
+    fn eq(&self, other: &Self) -> bool {
+        fn used<T>(slots: &EscSlots<T>) -> &[T] {
+            slots.values.get(..usize::from(slots.len)).unwrap_or(&[])
+        }
+        used(self) == used(other)
+    }
 }
+
+impl<T: Eq> Eq for EscSlots<T> {}
 
 /// How many `bits`-wide items a tail-optimised array (no length prefix)
 /// holds: as many as fit, the last byte's padding being under 8 bits. A
@@ -283,10 +312,9 @@ impl Message for EscStatusExtended {
 /// `uavcan.equipment.esc.RPMCommand` (1031): `int18[<=20] rpm`, a speed
 /// set-point per ESC index for ESCs in closed-loop speed control. Like
 /// [`RawCommand`], the array is the last field: no length prefix.
-#[derive(Clone, Copy, Default)]
+#[derive(Clone, Copy, Default, PartialEq, Eq)]
 pub struct RpmCommand {
-    rpm: [i32; RawCommand::MAX_COMMANDS],
-    len: u8,
+    rpm: EscSlots<i32>,
 }
 
 impl RpmCommand {
@@ -295,25 +323,20 @@ impl RpmCommand {
     /// Up to 20 set-points, rpm, stored as given; values outside int18 are
     /// saturated when encoded.
     pub fn new(rpm: &[i32]) -> Result<Self, EncodeError> {
-        let (rpm, len) = store_slots(rpm)?;
-        Ok(Self { rpm, len })
+        Ok(Self {
+            rpm: EscSlots::new(rpm)?,
+        })
     }
 
     /// The set-points, slot i for ESC index i.
     pub fn rpm(&self) -> &[i32] {
-        self.rpm.get(..usize::from(self.len)).unwrap_or(&[])
+        self.rpm.as_slice()
     }
 }
 
 impl fmt::Debug for RpmCommand {
     fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
         f.debug_tuple("RpmCommand").field(&self.rpm()).finish()
-    }
-}
-
-impl PartialEq for RpmCommand {
-    fn eq(&self, other: &Self) -> bool {
-        self.rpm() == other.rpm()
     }
 }
 
@@ -324,24 +347,12 @@ impl Message for RpmCommand {
         (RawCommand::MAX_COMMANDS * Self::RPM_BITS as usize).div_ceil(8);
 
     fn encode(&self, out: &mut [u8]) -> Result<usize, EncodeError> {
-        let mut writer = BitWriter::new(out);
-        for rpm in self.rpm() {
-            writer.write_signed_saturated(i64::from(*rpm), Self::RPM_BITS)?;
-        }
-        Ok(writer.finish())
+        self.rpm.encode(out, Self::RPM_BITS)
     }
 
     fn decode(payload: &[u8]) -> Result<Self, DecodeError> {
-        let count = tail_array_count(payload, Self::RPM_BITS)?;
-        let mut reader = BitReader::new(payload);
-        let mut rpm = [0i32; RawCommand::MAX_COMMANDS];
-        for slot in rpm.iter_mut().take(count) {
-            // An int18 always fits an i32.
-            *slot = reader.read_signed(Self::RPM_BITS)? as i32;
-        }
         Ok(Self {
-            rpm,
-            len: count as u8,
+            rpm: EscSlots::decode(payload, Self::RPM_BITS)?,
         })
     }
 }
