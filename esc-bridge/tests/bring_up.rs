@@ -330,12 +330,9 @@ fn spool_bridge(scaling: CommandScaling) -> CanEscBridge {
 /// The spool-up's result: the speeds reached, or why not.
 type SpoolOutcome = Result<Option<[f64; 4]>, SpoolUpFailed>;
 
-/// Spools `bridge` up on `emulator` (at rest) over the standard plan, at
-/// real time; returns the outcome and what the bridge sent.
-fn spool(emulator: EscEmulator, bridge: &mut CanEscBridge) -> (SpoolOutcome, Spooled) {
-    let (mut ours, theirs) = LoopbackBus::pair();
-    let (tap, mut tapped) = LoopbackBus::pair();
-    let mut clock = bench_clock(emulator, theirs, Others::default());
+/// The run's spool-up at real time, starting at 0 with our node just up:
+/// the ramp, the hold to one period before tick 0, the run's periods.
+fn standard_plan() -> (SpoolUpPlan, SpoolUpPeriods) {
     let plan = SpoolUpPlan {
         start_us: 0,
         ramp_us: SPOOL_UP_RAMP_US,
@@ -347,6 +344,16 @@ fn spool(emulator: EscEmulator, bridge: &mut CanEscBridge) -> (SpoolOutcome, Spo
         arming_us: 100_000,
         node_status_us: 1_000_000,
     };
+    (plan, periods)
+}
+
+/// Spools `bridge` up on `emulator` (at rest) over the standard plan, at
+/// real time; returns the outcome and what the bridge sent.
+fn spool(emulator: EscEmulator, bridge: &mut CanEscBridge) -> (SpoolOutcome, Spooled) {
+    let (mut ours, theirs) = LoopbackBus::pair();
+    let (tap, mut tapped) = LoopbackBus::pair();
+    let mut clock = bench_clock(emulator, theirs, Others::default());
+    let (plan, periods) = standard_plan();
     // Every frame the bridge sends also goes to `tap`, read back below.
     let mut teed = Tee {
         bus: &mut ours,
@@ -493,17 +500,7 @@ fn a_stop_during_the_spool_up_ends_it_at_once_for_the_stop_sequence() {
     });
     let (mut ours, theirs) = LoopbackBus::pair();
     let mut clock = bench_clock(emulator(4, 20, false), theirs, Others::default());
-    let plan = SpoolUpPlan {
-        start_us: 0,
-        ramp_us: SPOOL_UP_RAMP_US,
-        end_us: SPOOL_UP_US - 1000,
-        node_up_us: 0,
-    };
-    let periods = SpoolUpPeriods {
-        command_us: 1000,
-        arming_us: 100_000,
-        node_status_us: 1_000_000,
-    };
+    let (plan, periods) = standard_plan();
     // The signal comes 200 commands into the ramp.
     let mut polls = 0;
     let outcome = spool_up(&mut ours, &mut bridge, &mut clock, plan, periods, || {

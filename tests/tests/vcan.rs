@@ -582,6 +582,31 @@ pub(crate) fn assert_flies_as_in_process(out: &Path, sim: &Path, what: &str, tol
     }
 }
 
+/// A realtime flight's options on the VM: its slowed clock, 6 s of flight.
+/// The emulated VM stalls for tens of ms at a time, so the detection limits
+/// for a dead peer or ESC are raised, and no time is spent spinning (2
+/// emulated cores for 6 processes). Misses are counted, not asserted: the
+/// flights are about the CAN path in realtime, not the VM's timing.
+pub(crate) fn vm_flight_args() -> Vec<String> {
+    [
+        "--mode",
+        "realtime",
+        "--period-us",
+        &VM_PERIOD_US.to_string(),
+        "--duration-s",
+        "6",
+        "--peer-timeout-ms",
+        "5000",
+        "--esc-offline-ms",
+        "5000",
+        "--spin-us",
+        "0",
+    ]
+    .iter()
+    .map(ToString::to_string)
+    .collect()
+}
+
 fn realtime_flies(name: &str) {
     let _serial = serial();
     require_bus();
@@ -590,33 +615,13 @@ fn realtime_flies(name: &str) {
     let scenario = scenario_path(name);
     sim_telemetry(&scenario, &dir.join("sim"), &["--duration-s", "6"]);
     let out = dir.join("can");
-    let period_us = VM_PERIOD_US.to_string();
-    let output = run_can(
-        &scenario,
-        &out,
-        &rig_id,
-        &[
-            "--mode",
-            "realtime",
-            "--period-us",
-            &period_us,
-            "--duration-s",
-            "6",
-            // The emulated VM these tests run in stalls for tens of ms at a
-            // time: detection limits for a dead peer or ESC are raised, and
-            // no time is spent spinning (2 emulated cores for 6 processes).
-            // Misses are counted, not asserted: this test is about the CAN
-            // path in realtime, not about the VM's timing.
-            "--peer-timeout-ms",
-            "5000",
-            "--esc-offline-ms",
-            "5000",
-            "--spin-us",
-            "0",
-            "--can-log",
-            dir.join("bridge-can.log").to_str().unwrap(),
-        ],
-    );
+    let mut args = vm_flight_args();
+    args.extend([
+        "--can-log".to_string(),
+        dir.join("bridge-can.log").display().to_string(),
+    ]);
+    let args: Vec<&str> = args.iter().map(String::as_str).collect();
+    let output = run_can(&scenario, &out, &rig_id, &args);
     assert_success(&output, "rig run --can --mode realtime");
     // Bus load at 1 Mbit/s of what the bridge saw (RawCommand at 1 kHz,
     // Status at 50 Hz per ESC, heartbeats): within the 40 % budget even
@@ -737,31 +742,13 @@ fn issue_15_vcan_rpm_command_flies_and_status_extended_reaches_the_bridge() {
     let scenario = scenario_path("hover-pulse");
     sim_telemetry(&scenario, &dir.join("sim"), &["--duration-s", "6"]);
     let out = dir.join("can");
-    let period_us = VM_PERIOD_US.to_string();
     let log = dir.join("bridge-can.log");
-    let output = run_can(
-        &scenario,
-        &out,
-        &rig_id,
-        &[
-            "--esc-command",
-            "rpm",
-            "--mode",
-            "realtime",
-            "--period-us",
-            &period_us,
-            "--duration-s",
-            "6",
-            "--peer-timeout-ms",
-            "5000",
-            "--esc-offline-ms",
-            "5000",
-            "--spin-us",
-            "0",
-            "--can-log",
-            log.to_str().unwrap(),
-        ],
+    let mut args = vm_flight_args();
+    args.extend(
+        ["--esc-command", "rpm", "--can-log", log.to_str().unwrap()].map(ToString::to_string),
     );
+    let args: Vec<&str> = args.iter().map(String::as_str).collect();
+    let output = run_can(&scenario, &out, &rig_id, &args);
     assert_success(&output, "rig run --can --esc-command rpm");
     // The emulated ESCs follow the set-point in closed loop, as the
     // simulated bank does: as close as the RawCommand flights come (they

@@ -329,32 +329,18 @@ fn fly_through(dir: &Path, file: &Path, calibration: &Calibration, ids: &[u8]) {
     let file_arg = file.to_str().unwrap();
     // Real ESCs refuse a slowed clock; emulated ones say so explicitly.
     let scenario = scenario_path("hover-pulse");
-    let period = VM_PERIOD_US.to_string();
     let run_args = |extra: &[&str]| -> Vec<String> {
         let mut args: Vec<String> = [
             "--can",
             iface.as_str(),
             "--no-esc-sim",
-            "--mode",
-            "realtime",
-            "--period-us",
-            period.as_str(),
-            "--duration-s",
-            "6",
             "--ready-timeout-s",
             "25",
-            "--peer-timeout-ms",
-            "5000",
-            "--esc-offline-ms",
-            "5000",
-            "--spin-us",
-            "0",
-            "--esc-calibration",
-            file_arg,
         ]
-        .iter()
         .map(ToString::to_string)
-        .collect();
+        .into();
+        args.extend(crate::vm_flight_args());
+        args.extend(["--esc-calibration", file_arg].map(ToString::to_string));
         args.extend(extra.iter().map(ToString::to_string));
         args
     };
