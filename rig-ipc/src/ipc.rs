@@ -45,6 +45,51 @@ pub const SUBSCRIBER_BUFFER: usize = RECORD_WINDOW_TICKS as usize + 8;
 /// this many ticks without dropping samples.
 pub const CHAIN_BUFFER: usize = 32;
 
+/// Where POSIX shared memory (`shm_open`, and so iceoryx2's segments)
+/// lives on Linux.
+pub const SHARED_MEMORY_DIR: &str = "/dev/shm";
+
+/// The room one rig's segments need in [`SHARED_MEMORY_DIR`], bytes: the
+/// 15.5 MiB the four processes and the launcher create with the window
+/// above, and half as much again in reserve (tests/tests/resources.rs holds
+/// a running rig's segments to two thirds of this). iceoryx2 sizes a
+/// segment at creation without backing its pages; a page touched later
+/// that tmpfs cannot back kills the process with SIGBUS, so the room is
+/// checked before anything starts.
+pub const SHARED_MEMORY_BYTES: u64 = 24 << 20;
+
+/// Refuses to start a rig when [`SHARED_MEMORY_DIR`] has less than
+/// [`SHARED_MEMORY_BYTES`] free.
+pub fn check_shared_memory_space() -> Result<(), IpcError> {
+    let path = std::path::PathBuf::from(SHARED_MEMORY_DIR);
+    let free_bytes = free_bytes(&path).map_err(|source| IpcError::SharedMemorySpace {
+        path: path.clone(),
+        source,
+    })?;
+    if free_bytes < SHARED_MEMORY_BYTES {
+        return Err(IpcError::SharedMemoryFull {
+            path,
+            free_bytes,
+            needed_bytes: SHARED_MEMORY_BYTES,
+        });
+    }
+    Ok(())
+}
+
+/// Bytes available to this (unprivileged or not) user on the file system
+/// of `path`.
+fn free_bytes(path: &std::path::Path) -> std::io::Result<u64> {
+    let c_path = std::ffi::CString::new(path.as_os_str().as_bytes())
+        .map_err(|error| std::io::Error::new(std::io::ErrorKind::InvalidInput, error))?;
+    // SAFETY: statvfs writes into the zeroed struct it is given; the path
+    // is a valid NUL-terminated string.
+    let mut stats: libc::statvfs = unsafe { std::mem::zeroed() };
+    if unsafe { libc::statvfs(c_path.as_ptr(), &mut stats) } != 0 {
+        return Err(std::io::Error::last_os_error());
+    }
+    Ok(stats.f_bavail.saturating_mul(stats.f_frsize))
+}
+
 /// Checks a rig id: 1–32 characters from `a-z`, `0-9`, `_`, `-`, because it
 /// becomes part of file names under `/dev/shm`.
 pub fn validate_rig_id(rig_id: &str) -> Result<(), InvalidRigId> {

@@ -1,6 +1,7 @@
 //! Stop signals for a process that must leave in order instead of dying
 //! where it stands: `esc-bridge` with CAN ESCs, whose way out commands zero
-//! and disarms them.
+//! and disarms them; `rig run`'s launcher, which stops its processes and
+//! finishes its files; the motor tools of `rig`.
 //!
 //! SIGTERM, SIGINT and SIGHUP only set a flag; the shell's bounded waits
 //! ([`crate::shell::Shell::check_stop`]) and the process's own tick look
@@ -11,11 +12,13 @@
 
 use std::sync::atomic::{AtomicI32, Ordering};
 
-/// The last stop signal received, 0 for none.
+/// The first stop signal received, 0 for none.
 static RECEIVED: AtomicI32 = AtomicI32::new(0);
 
 extern "C" fn on_stop_signal(signal: libc::c_int) {
-    RECEIVED.store(signal, Ordering::SeqCst);
+    // The first signal decides how the process says it ended (and `rig
+    // run`'s exit code); a second one changes nothing.
+    let _ = RECEIVED.compare_exchange(0, signal, Ordering::SeqCst, Ordering::SeqCst);
 }
 
 /// Why the stop signals could not be caught.

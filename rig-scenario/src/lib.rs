@@ -75,7 +75,8 @@ pub struct ScenarioMeta {
     /// One or two sentences: what the scenario shows.
     #[serde(default)]
     pub description: String,
-    /// Simulated time, s. Range (0, 3600].
+    /// Simulated time, s. Range (0, 86400]: up to a day, long enough for a
+    /// soak of 10⁷ ticks.
     pub duration_s: f64,
     /// Seed of every random source in the run.
     pub seed: u64,
@@ -237,7 +238,7 @@ impl Scenario {
                 "1 to 64 characters from A-Z, a-z, 0-9, '-' and '_'",
             ));
         }
-        check_positive("scenario.duration_s", meta.duration_s, 3600.0)?;
+        check_positive("scenario.duration_s", meta.duration_s, 86_400.0)?;
         if meta.duration_s < 10.0 * TICK_PERIOD_S {
             return Err(InvalidField::new(
                 "scenario.duration_s",

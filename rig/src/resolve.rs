@@ -20,7 +20,7 @@ use rig_scenario::{ControllerChoice, Scenario, ScenarioError};
 
 /// Realtime: an input missing this long means its producer died or stalled
 /// (default of `--peer-timeout-ms`).
-pub const REALTIME_PEER_TIMEOUT: Duration = Duration::from_millis(100);
+pub const REALTIME_PEER_TIMEOUT: Duration = Duration::from_millis(50);
 
 /// Realtime: wall-clock period of real time, µs (default of `--period-us`).
 pub const REALTIME_PERIOD_US: u64 = rig_msgs::TICK_PERIOD_NS / 1000;

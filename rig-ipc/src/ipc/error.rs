@@ -86,6 +86,29 @@ pub enum IpcError {
         /// Why.
         source: std::io::Error,
     },
+    /// `/dev/shm` has too little room for the rig's segments: creating them
+    /// would succeed, and the first write to a page that cannot be backed
+    /// would kill the process with SIGBUS.
+    #[error(
+        "{} has {} KiB free; a rig's shared-memory segments take up to {} KiB: free space there (stale files of other programs) or enlarge it (mount -o remount,size=256M {})",
+        path.display(), free_bytes / 1024, needed_bytes / 1024, path.display()
+    )]
+    SharedMemoryFull {
+        /// The shared-memory file system.
+        path: std::path::PathBuf,
+        /// Bytes free there for this user.
+        free_bytes: u64,
+        /// Bytes the rig may need ([`super::SHARED_MEMORY_BYTES`]).
+        needed_bytes: u64,
+    },
+    /// The free space of the shared-memory file system could not be read.
+    #[error("cannot read the free space of {}: {source}", path.display())]
+    SharedMemorySpace {
+        /// The shared-memory file system.
+        path: std::path::PathBuf,
+        /// Why.
+        source: std::io::Error,
+    },
     /// A file the rig left behind could not be removed.
     #[error("cannot remove {}, left by an earlier run: {source}", path.display())]
     RemoveLeftover {

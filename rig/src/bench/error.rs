@@ -90,6 +90,40 @@ pub enum BenchError {
     /// The timer baseline could not be measured (its own message only).
     #[error("timer baseline: {0}")]
     TimerBaseline(RealtimeError),
+    /// The memory soak had too few samples after its warm-up to judge.
+    #[error(
+        "soak: {process} has {samples} RSS sample(s) after the {warm_up_ticks}-tick warm-up; run more ticks (--soak-ticks)"
+    )]
+    SoakTooShort {
+        /// The process.
+        process: &'static str,
+        /// Its samples after the warm-up.
+        samples: u64,
+        /// The warm-up, ticks.
+        warm_up_ticks: u64,
+    },
+    /// A process's resident memory grew during the soak.
+    #[error(
+        "soak: {process}'s RSS spread by {spread_kib} KiB over {ticks} ticks after the warm-up (allowed {tolerance_kib} KiB): a leak"
+    )]
+    MemoryGrew {
+        /// The process.
+        process: &'static str,
+        /// Largest minus smallest RSS after the warm-up, KiB.
+        spread_kib: u64,
+        /// The allowed spread, KiB.
+        tolerance_kib: u64,
+        /// Ticks of the soak.
+        ticks: u64,
+    },
+    /// A process's tick loop allocated during the soak.
+    #[error("soak: {process}'s tick loop allocated {allocations} time(s)")]
+    LoopAllocations {
+        /// The process.
+        process: &'static str,
+        /// Allocations after tick 100.
+        allocations: u64,
+    },
     /// The output folder or `bench.json` could not be written.
     #[error(transparent)]
     Write(#[from] io::Error),

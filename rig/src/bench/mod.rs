@@ -11,11 +11,15 @@
 //! 4. `soak`: optionally, a realtime soak after the machine's own timer
 //!    baseline.
 //!
+//! [`memory_soak`] is a mode of its own (`rig bench --soak-ticks N`): a
+//! long lockstep run with every process's memory watched.
+//!
 //! `report` holds what they find: `bench.json` and its tables.
 
 pub mod chain;
 mod error;
 mod lockstep;
+mod memory_soak;
 mod report;
 mod rerun_cost;
 mod soak;
@@ -25,6 +29,7 @@ use std::path::Path;
 use rig_scenario::Scenario;
 
 pub use error::BenchError;
+pub use memory_soak::{RSS_TOLERANCE_KIB, SoakProcess, SoakReport, memory_soak};
 pub use report::{BenchReport, RerunCost};
 
 /// What `rig bench` measures, and where its runs write.

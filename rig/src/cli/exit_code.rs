@@ -16,7 +16,21 @@ pub const OUTPUT: u8 = 3;
 /// never reported ready, a benchmark that produced no figure.
 pub const RUN_FAILED: u8 = 4;
 
-/// `rig run` was interrupted (Ctrl-C, 128 + SIGINT): the processes were
-/// stopped and the files flushed. The launcher picks this code itself
+/// Interrupted by Ctrl-C (128 + SIGINT, as a shell counts it): `rig run`
+/// stopped its processes and finished its files, a motor tool sent zeros
+/// and a disarm. The launcher picks its code itself
 /// (`rig::launch::LaunchError::exit_code`).
 pub const INTERRUPTED: u8 = 130;
+
+/// Stopped by SIGTERM (128 + SIGTERM), the same way as by Ctrl-C.
+pub const TERMINATED: u8 = 143;
+
+/// The exit code for a stop signal: [`TERMINATED`] for SIGTERM,
+/// [`INTERRUPTED`] for the others (SIGINT, SIGHUP).
+pub fn stopped_by(signal: i32) -> u8 {
+    if signal == libc::SIGTERM {
+        TERMINATED
+    } else {
+        INTERRUPTED
+    }
+}

@@ -6,7 +6,7 @@ use rig::compare::CompareError;
 use rig::launch::LaunchError;
 use rig::run::RunError;
 
-use super::exit_code::{INPUT, INTERRUPTED, OUTPUT, RUN_FAILED};
+use super::exit_code::{INPUT, INTERRUPTED, OUTPUT, RUN_FAILED, TERMINATED};
 
 /// A failure with the exit code it maps to.
 pub struct Failure {
@@ -61,11 +61,11 @@ impl Failure {
     }
 
     /// `rig run`: the launcher picks the code itself, one of [`INPUT`],
-    /// [`OUTPUT`], [`RUN_FAILED`] and [`INTERRUPTED`].
+    /// [`OUTPUT`], [`RUN_FAILED`], [`INTERRUPTED`] and [`TERMINATED`].
     pub fn launch(error: LaunchError) -> Self {
         let code = error.exit_code();
         debug_assert!(
-            [INPUT, OUTPUT, RUN_FAILED, INTERRUPTED].contains(&code),
+            [INPUT, OUTPUT, RUN_FAILED, INTERRUPTED, TERMINATED].contains(&code),
             "exit code {code} is not one of cli::exit_code"
         );
         Self {
@@ -92,7 +92,10 @@ impl Failure {
             | BenchError::ChainReport { .. }
             | BenchError::ChainNoRate { .. }
             | BenchError::TimerPanicked
-            | BenchError::TimerBaseline(_) => RUN_FAILED,
+            | BenchError::TimerBaseline(_)
+            | BenchError::SoakTooShort { .. }
+            | BenchError::MemoryGrew { .. }
+            | BenchError::LoopAllocations { .. } => RUN_FAILED,
         };
         Self {
             code,

@@ -3,7 +3,7 @@
 
 use std::path::PathBuf;
 
-use rig::bench::{BenchOptions, bench};
+use rig::bench::{BenchOptions, bench, memory_soak};
 
 use crate::cli::Failure;
 
@@ -37,10 +37,25 @@ pub struct BenchArgs {
     /// since the cost shows in the steady state of batches going out.
     #[arg(long, default_value_t = 100_000)]
     rerun_ticks: u64,
+    /// Instead of the measurements: a memory soak, one lockstep run of this
+    /// many ticks (at least 20000, at most 86400000) with every process's
+    /// RSS sampled; fails (exit 4) when one spreads by more than 1 MiB
+    /// after the 10000-tick warm-up or a tick loop allocates. Writes
+    /// soak.json.
+    #[arg(long, value_parser = clap::value_parser!(u64).range(20_000..=86_400_000))]
+    soak_ticks: Option<u64>,
 }
 
 /// Runs `rig bench`.
 pub fn execute(args: BenchArgs) -> Result<(), Failure> {
+    if let Some(ticks) = args.soak_ticks {
+        let report =
+            memory_soak(&args.scenario, ticks, args.spin_us, &args.out).map_err(Failure::bench)?;
+        report.print();
+        let path = report.write(&args.out).map_err(Failure::bench)?;
+        println!("\nwrote {}", path.display());
+        return report.verdict().map_err(Failure::bench);
+    }
     let options = BenchOptions {
         scenario: &args.scenario,
         ticks: args.ticks,

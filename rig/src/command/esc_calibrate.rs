@@ -26,7 +26,7 @@ use serde::Serialize;
 
 use super::esc_drive::{self, BusArgs, Ended};
 use crate::cli::Failure;
-use crate::cli::exit_code::INTERRUPTED;
+use crate::cli::exit_code;
 
 /// Slew between levels, full scale per second.
 const CALIBRATION_SLEW_PER_S: f64 = 1.0;
@@ -148,7 +148,7 @@ pub fn execute(args: EscCalibrateArgs) -> Result<(), Failure> {
     );
     if let Ended::Interrupted(signal) = esc_drive::run(&mut node, &mut drive)? {
         return Err(Failure {
-            code: INTERRUPTED,
+            code: exit_code::stopped_by(signal),
             error: anyhow!(
                 "interrupted by {}: zeros for 300 ms and disarm were sent; nothing written",
                 signals::name(signal)

@@ -19,7 +19,7 @@ use esc_bridge::socketcan_bus::SocketCanBus;
 use rig_ipc::signals;
 
 use crate::cli::Failure;
-use crate::cli::exit_code::{INTERRUPTED, RUN_FAILED};
+use crate::cli::exit_code::{self, RUN_FAILED};
 
 /// Highest throttle without a confirmation, fraction of full scale.
 pub const UNCONFIRMED_THROTTLE: f64 = 0.15;
@@ -79,10 +79,13 @@ pub fn listen(node: &mut Node, listen_us: u64, tool: &str) -> Result<CensusRepor
         if now_us >= until_us {
             return Ok(census.report());
         }
-        if signals::received().is_some() {
+        if let Some(signal) = signals::received() {
             return Err(Failure {
-                code: INTERRUPTED,
-                error: anyhow!("interrupted while listening; nothing was armed"),
+                code: exit_code::stopped_by(signal),
+                error: anyhow!(
+                    "interrupted by {} while listening; nothing was armed",
+                    signals::name(signal)
+                ),
             });
         }
         let received = node

@@ -18,7 +18,7 @@ use serde::Serialize;
 
 use super::esc_drive::{self, BusArgs, Ended};
 use crate::cli::Failure;
-use crate::cli::exit_code::INTERRUPTED;
+use crate::cli::exit_code;
 
 /// Slew of the test's throttle, full scale per second (10 % in 0.1 s).
 const TEST_SLEW_PER_S: f64 = 1.0;
@@ -157,7 +157,7 @@ pub fn execute(args: EscTestArgs) -> Result<(), Failure> {
     }
     if let Ended::Interrupted(signal) = ended {
         return Err(Failure {
-            code: INTERRUPTED,
+            code: exit_code::stopped_by(signal),
             error: anyhow!(
                 "interrupted by {}: zeros for 300 ms and disarm were sent",
                 signals::name(signal)

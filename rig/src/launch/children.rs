@@ -5,7 +5,6 @@
 use std::fs::File;
 use std::path::{Path, PathBuf};
 use std::process::{Child, Command, ExitStatus, Stdio};
-use std::sync::atomic::Ordering;
 use std::time::{Duration, Instant};
 
 use rig_ipc::ipc::{self, Transport};
@@ -16,7 +15,7 @@ use crate::resolve::ResolvedRun;
 use esc_bridge::setup::CanSetup;
 use rig_ipc::handover::{self, Handover, HandoverError, RunPlan};
 
-use super::{CanLaunch, EmulatorStartFailure, INTERRUPTED, LaunchError, output_error};
+use super::{CanLaunch, EmulatorStartFailure, LaunchError, interrupted, output_error};
 
 /// How long stopped children get to exit before they are killed.
 pub(super) const STOP_GRACE: Duration = Duration::from_millis(500);
@@ -56,6 +55,8 @@ pub(super) struct Process {
     pub(super) grace: Duration,
     /// How much longer than the others it gets to report ready.
     pub(super) listening: Duration,
+    /// Its resident memory over the run.
+    pub(super) rss: super::memory::RssJson,
 }
 
 impl Process {
@@ -77,6 +78,12 @@ impl Process {
         match self.exit {
             Some(status) => match (status.code(), status.signal()) {
                 (Some(code), _) => format!("exited with status {code}"),
+                // SIGBUS from a shared-memory page tmpfs could not back.
+                (None, Some(libc::SIGBUS)) => format!(
+                    "was killed by signal {} (SIGBUS: is {} full?)",
+                    libc::SIGBUS,
+                    ipc::SHARED_MEMORY_DIR
+                ),
                 (None, Some(signal)) => format!("was killed by signal {signal}"),
                 _ => "exited".to_string(),
             },
@@ -191,7 +198,7 @@ pub(super) fn start_emulator(
         }
         emulator.poll_exit();
         let failed = emulator.exit.is_some() || Instant::now() >= deadline;
-        if failed || INTERRUPTED.load(Ordering::SeqCst) {
+        if failed || interrupted().is_some() {
             let failure = match emulator.exit {
                 Some(status) => EmulatorStartFailure::Exited(status),
                 None => EmulatorStartFailure::NotListening {
@@ -275,6 +282,7 @@ pub(super) fn spawn(
         log,
         grace,
         listening,
+        rss: Default::default(),
     })
 }
 

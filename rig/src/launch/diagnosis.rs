@@ -98,6 +98,7 @@ pub(super) fn diagnose(
     recorder: &Recorder,
     recorded: u64,
     ticks: u64,
+    detected_monotonic_ns: u64,
 ) -> Diagnosis {
     // Crashed: gone without saying how it ended (signal, panic, abort).
     let dead = processes.iter().find(|process| {
@@ -111,13 +112,16 @@ pub(super) fn diagnose(
         .iter()
         .filter_map(|process| reported_failure(process).map(|failure| (process, failure)))
         .collect();
-    let culprit = if let Some(process) = dead {
-        Some(format!(
-            "{} {} at tick {} of {ticks}",
-            process.role.name(),
-            process.describe_exit(),
-            recorded
-        ))
+    let (process, culprit) = if let Some(process) = dead {
+        (
+            Some(process.role.name()),
+            Some(format!(
+                "{} {} at tick {} of {ticks}",
+                process.role.name(),
+                process.describe_exit(),
+                recorded
+            )),
+        )
     } else {
         let blamed: Vec<ProcessRole> = failures
             .iter()
@@ -132,12 +136,15 @@ pub(super) fn diagnose(
             })
             .copied()
             .or_else(|| failures.first().map(|(process, _)| process.role));
-        root.map(|root| {
-            format!(
-                "{} stalled or failed at tick {recorded} of {ticks}",
-                root.name()
-            )
-        })
+        (
+            root.map(ProcessRole::name),
+            root.map(|root| {
+                format!(
+                    "{} stalled or failed at tick {recorded} of {ticks}",
+                    root.name()
+                )
+            }),
+        )
     };
     let mut reports = Vec::new();
     for (process, failure) in &failures {
@@ -155,15 +162,23 @@ pub(super) fn diagnose(
         ));
     }
     Diagnosis {
+        process,
+        tick: recorded,
         culprit,
         reports,
         last_ticks: recorder.last_ticks(),
+        detected_monotonic_ns,
     }
 }
 
-/// Who failed a run, as [`diagnose`] found it.
-#[derive(Debug)]
+/// Who failed a run, as [`diagnose`] found it (also written to the run's
+/// `failure.json`).
+#[derive(Debug, serde::Serialize)]
 pub struct Diagnosis {
+    /// The culprit process, when one is known.
+    pub process: Option<&'static str>,
+    /// Ticks recorded when the failure was diagnosed: the tick it names.
+    pub tick: u64,
     /// The culprit and the tick, e.g. `controller-proc was killed by
     /// signal 9 at tick 812 of 3000`.
     pub culprit: Option<String>,
@@ -172,6 +187,10 @@ pub struct Diagnosis {
     pub reports: Vec<String>,
     /// Newest tick seen per topic (plant, disturbance, command, ESC).
     pub last_ticks: [Option<u64>; 4],
+    /// When the launcher first saw the failure (a child's exit, or a
+    /// process's failure report), CLOCK_MONOTONIC ns: what a fault's own
+    /// time is compared with to see how long detection took.
+    pub detected_monotonic_ns: u64,
 }
 
 impl std::fmt::Display for Diagnosis {
@@ -184,7 +203,7 @@ impl std::fmt::Display for Diagnosis {
 }
 
 /// The chain stopped advancing and nobody reported why.
-#[derive(Debug)]
+#[derive(Debug, serde::Serialize)]
 pub struct Stall {
     /// The first tick not recorded.
     pub tick: u64,
@@ -194,6 +213,8 @@ pub struct Stall {
     pub running: Vec<&'static str>,
     /// Newest tick seen per topic (plant, disturbance, command, ESC).
     pub last_ticks: [Option<u64>; 4],
+    /// When the launcher gave up waiting, CLOCK_MONOTONIC ns.
+    pub detected_monotonic_ns: u64,
 }
 
 impl std::fmt::Display for Stall {
@@ -242,5 +263,6 @@ pub(super) fn stall_report(
             .map(|process| process.role.name())
             .collect(),
         last_ticks: recorder.last_ticks(),
+        detected_monotonic_ns: rig_ipc::realtime::monotonic_now_ns(),
     }
 }

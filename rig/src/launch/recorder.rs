@@ -42,6 +42,17 @@ pub(super) fn drain<T: core::fmt::Debug + ZeroCopySend + Copy + Stamped + 'stati
     Ok(())
 }
 
+/// An empty queue of `capacity` whose memory is already written: a burst
+/// that fills it later (the launcher behind by hundreds of ticks) then
+/// neither allocates nor faults in fresh pages, which a long run would
+/// show as resident memory creeping up.
+fn touched<T: Default + Clone>(capacity: usize) -> VecDeque<T> {
+    let mut queue = VecDeque::with_capacity(capacity);
+    queue.resize(capacity, T::default());
+    queue.clear();
+    queue
+}
+
 impl Recorder {
     pub(super) fn new(node: &RigNode) -> Result<Self, ipc::IpcError> {
         let capacity = 2 * SUBSCRIBER_BUFFER;
@@ -51,10 +62,10 @@ impl Recorder {
             command: node.subscriber(services::MOTOR_COMMAND, SUBSCRIBER_BUFFER)?,
             esc: node.subscriber(services::ESC_FEEDBACK, SUBSCRIBER_BUFFER)?,
             queues: (
-                VecDeque::with_capacity(capacity),
-                VecDeque::with_capacity(capacity),
-                VecDeque::with_capacity(capacity),
-                VecDeque::with_capacity(capacity),
+                touched(capacity),
+                touched(capacity),
+                touched(capacity),
+                touched(capacity),
             ),
             next_tick: 0,
             dropped_ticks: 0,

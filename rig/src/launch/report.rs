@@ -2,6 +2,7 @@
 
 use serde::Serialize;
 
+use super::memory::RssJson;
 use crate::rerun::RecordSummary;
 
 /// Everything that ends up in `timing.json`.
@@ -29,6 +30,8 @@ pub struct RunTiming {
     /// The CAN link's counters at the last recorded tick (runs with `--can`).
     #[serde(skip_serializing_if = "Option::is_none")]
     pub esc_link: Option<EscLinkJson>,
+    /// The launcher's own resident memory (the recorder).
+    pub launcher_rss: RssJson,
     /// Ticks sent to Rerun and dropped on the way (runs with `--rerun`;
     /// drops only in realtime, where the recorder never waits).
     #[serde(skip_serializing_if = "Option::is_none")]
@@ -81,6 +84,8 @@ pub struct ProcessTimingJson {
     pub lateness: LatencyJson,
     /// From input received to output sent.
     pub execution: LatencyJson,
+    /// Its resident memory over the run, sampled by the launcher.
+    pub rss: RssJson,
 }
 
 pub(super) fn latency_json(report: &rig_msgs::LatencyReport) -> LatencyJson {

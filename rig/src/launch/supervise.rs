@@ -3,7 +3,6 @@
 
 use std::fs::File;
 use std::io::BufWriter;
-use std::sync::atomic::Ordering;
 use std::time::{Duration, Instant};
 
 use iceoryx2::port::subscriber::Subscriber;
@@ -16,6 +15,7 @@ use rig_msgs::{
 use crate::metrics::MetricsAccumulator;
 use crate::rerun::{RecordSummary, RerunRecorder};
 use crate::resolve::ResolvedRun;
+use crate::sim::TickRecord;
 use crate::telemetry::TelemetryWriter;
 
 use super::children::{Process, send_control};
@@ -23,10 +23,11 @@ use super::diagnosis::{
     all_settled, diagnose, read_health, reported_failure, settle_time, something_wrong,
     stall_report,
 };
+use super::memory::{RssJson, Sampler, rss_kib};
 use super::recorder::Recorder;
 use super::report::{EscLinkJson, ProcessTimingJson, RunTiming, latency_json};
 use super::{
-    INTERRUPTED, LaunchError, LaunchOptions, RunOutcome, output_error, rerun_failed, write_json,
+    LaunchError, LaunchOptions, RunOutcome, interrupted, output_error, rerun_failed, write_json,
 };
 
 /// Realtime: tick 0 is released this long after the start message, so every
@@ -79,7 +80,9 @@ pub(super) fn supervise(
     let onset = run.scenario.disturbance.onset_s();
     let mut metrics =
         MetricsAccumulator::new(&run.scenario, run.scenario.controller.kind.name(), onset);
-    let mut complete = Vec::with_capacity(2 * SUBSCRIBER_BUFFER);
+    // Written once, as the recorder's queues are (`recorder::touched`).
+    let mut complete = vec![TickRecord::default(); 2 * SUBSCRIBER_BUFFER];
+    complete.clear();
     let mut last_link: Option<rig_msgs::EscLinkStats> = None;
     let mut last_published_progress: Option<u64> = None;
     let stall_timeout = run.plan.input_timeout() + Duration::from_millis(500);
@@ -88,6 +91,8 @@ pub(super) fn supervise(
     let mut wall_s: Option<f64> = None;
     let mut all_recorded_at: Option<Instant> = None;
     let done_timeout = run.plan.input_timeout() + Duration::from_secs(1);
+    let mut rss_sampler = Sampler::new();
+    let mut launcher_rss = RssJson::default();
     loop {
         complete.clear();
         recorder.collect(run.plan.mode, &mut complete)?;
@@ -127,6 +132,19 @@ pub(super) fn supervise(
                 last_published_progress = Some(through);
             }
         }
+        if rss_sampler.due() {
+            for process in processes
+                .iter_mut()
+                .filter(|process| process.exit.is_none())
+            {
+                if let Some(kib) = rss_kib(process.child.id()) {
+                    process.rss.push(kib, recorded);
+                }
+            }
+            if let Some(kib) = rss_kib(std::process::id()) {
+                launcher_rss.push(kib, recorded);
+            }
+        }
         // Exits first, then health: a process that reported and exited in
         // between is then seen with its report, never as a crash.
         for process in processes.iter_mut() {
@@ -155,6 +173,7 @@ pub(super) fn supervise(
             }
         }
         if something_wrong(processes) {
+            let detected_monotonic_ns = monotonic_now_ns();
             // Give the other processes a moment to report too: the first
             // report is often a downstream symptom, not the cause.
             let settle_until = Instant::now() + settle_time(run.plan.input_timeout());
@@ -168,26 +187,40 @@ pub(super) fn supervise(
             if let Some(writer) = telemetry.take() {
                 let _ = writer.finish();
             }
-            return Err(LaunchError::RunFailed(diagnose(
-                processes, recorder, recorded, ticks,
-            )));
+            return Err(LaunchError::RunFailed(Box::new(diagnose(
+                processes,
+                recorder,
+                recorded,
+                ticks,
+                detected_monotonic_ns,
+            ))));
         }
         if last_advance.elapsed() > stall_timeout && recorded < ticks {
             if let Some(writer) = telemetry.take() {
                 let _ = writer.finish();
             }
-            return Err(LaunchError::Stalled(stall_report(
+            return Err(LaunchError::Stalled(Box::new(stall_report(
                 processes,
                 recorder,
                 recorded,
                 stall_timeout,
-            )));
+            ))));
         }
-        if INTERRUPTED.load(Ordering::SeqCst) {
+        if let Some(signal) = interrupted() {
+            // Both files end at the last recorded tick, both complete.
             if let Some(writer) = telemetry.take() {
                 writer.finish().map_err(output_error(&telemetry_path))?;
             }
-            return Err(LaunchError::Interrupted { tick: recorded });
+            let rerun = options
+                .rerun
+                .take()
+                .map(|rerun| rerun.finish().map_err(rerun_failed))
+                .transpose()?;
+            return Err(LaunchError::Interrupted {
+                tick: recorded,
+                signal,
+                rerun,
+            });
         }
         inbox.wait(Duration::from_millis(1))?;
     }
@@ -207,7 +240,15 @@ pub(super) fn supervise(
     write_json(&metrics_path, &metrics)?;
     // timing.json is written by `launch` once the ESC emulator is stopped.
     let timing = run_timing(
-        run, ticks, wall_s, recorder, rerun, processes, last_link, &options,
+        run,
+        ticks,
+        wall_s,
+        recorder,
+        rerun,
+        processes,
+        last_link,
+        launcher_rss,
+        &options,
     );
     Ok(RunOutcome { metrics, timing })
 }
@@ -224,8 +265,12 @@ fn await_ready(
 ) -> Result<(), LaunchError> {
     let ready_deadline = Instant::now() + ready_timeout;
     loop {
-        if INTERRUPTED.load(Ordering::SeqCst) {
-            return Err(LaunchError::Interrupted { tick: 0 });
+        if let Some(signal) = interrupted() {
+            return Err(LaunchError::Interrupted {
+                tick: 0,
+                signal,
+                rerun: None,
+            });
         }
         for process in processes.iter_mut() {
             process.poll_exit();
@@ -329,6 +374,7 @@ fn run_timing(
     rerun: Option<RecordSummary>,
     processes: &[Process],
     last_link: Option<rig_msgs::EscLinkStats>,
+    launcher_rss: RssJson,
     options: &LaunchOptions<'_>,
 ) -> RunTiming {
     RunTiming {
@@ -339,6 +385,7 @@ fn run_timing(
         real_time_factor: ticks as f64 * rig_msgs::TICK_PERIOD_S / wall_s.max(1e-9),
         period_us: (run.plan.mode == RunMode::Realtime).then_some(run.plan.period_ns / 1000),
         recorder_dropped_ticks: recorder.dropped_ticks,
+        launcher_rss,
         rerun,
         processes: processes
             .iter()
@@ -357,6 +404,7 @@ fn run_timing(
                     loop_allocations: report.loop_allocations,
                     lateness: latency_json(&report.lateness),
                     execution: latency_json(&report.execution),
+                    rss: process.rss,
                 }
             })
             .collect(),
