@@ -2,6 +2,8 @@
 
 use std::path::{Path, PathBuf};
 
+pub mod launcher;
+
 /// The workspace root (where `scenarios/` and `README.md` live).
 pub fn workspace_root() -> PathBuf {
     Path::new(env!("CARGO_MANIFEST_DIR"))
@@ -33,6 +35,21 @@ pub fn rig_binary() -> PathBuf {
         binary.display()
     );
     binary
+}
+
+/// The `rerun` command of the pip package `rerun-sdk` in `$QUADRIG_VENV`
+/// (default `/var/tmp/quadrig-venv`, installed by
+/// scripts/install-test-deps.sh): Rerun's own reader of recordings. A
+/// missing one fails the test.
+pub fn rerun_cli() -> PathBuf {
+    let venv = std::env::var("QUADRIG_VENV").unwrap_or_else(|_| "/var/tmp/quadrig-venv".into());
+    let path = PathBuf::from(venv).join("bin/rerun");
+    assert!(
+        path.exists(),
+        "{} not found: run scripts/install-test-deps.sh (pip rerun-sdk)",
+        path.display()
+    );
+    path
 }
 
 /// Runs the `rig` binary with `args` and returns what it did.

@@ -4,43 +4,23 @@
 //! rigs with different ids independent, nothing left running.
 //!
 //! Each test uses its own rig id (own iceoryx2 prefix) and removes its files.
+//! The fault matrix (every process killed or stopped, in either mode; the
+//! launcher killed) is tests/tests/faults.rs.
 
-use std::path::{Path, PathBuf};
+use std::path::Path;
 use std::process::{Child, Command, Output, Stdio};
 use std::time::{Duration, Instant};
 
+use rig_tests::launcher::{
+    assert_no_loop_allocations, assert_nothing_left, assert_success, finish, hold_each_process,
+    long_scenario, serial, signal, spawn_run, timing, wait_rows, wait_running,
+};
 use rig_tests::{
     pids_of, rig_binary, rig_run, scenario_path, scratch_dir, sim_telemetry, unique_rig_id,
 };
 
-const PROCESSES: [&str; 4] = [
-    "plant-proc",
-    "disturbance-proc",
-    "controller-proc",
-    "esc-bridge",
-];
-
-/// The rigs of these tests run one at a time: each is four busy processes on
-/// a 2-core machine, and the fault tests bound how long detection may take.
-static SERIAL: std::sync::Mutex<()> = std::sync::Mutex::new(());
-
-fn serial() -> std::sync::MutexGuard<'static, ()> {
-    SERIAL
-        .lock()
-        .unwrap_or_else(std::sync::PoisonError::into_inner)
-}
-
 fn run(scenario: &Path, out: &Path, rig_id: &str, extra: &[&str]) -> Output {
     rig_run(scenario, out, rig_id, extra)
-}
-
-fn assert_success(output: &Output) {
-    assert!(
-        output.status.success(),
-        "rig run failed ({:?}): {}",
-        output.status,
-        String::from_utf8_lossy(&output.stderr)
-    );
 }
 
 /// Asserts `rig run` was refused (exit 4) because `rig_id` is in use, the
@@ -52,32 +32,6 @@ fn assert_in_use(output: &Output, rig_id: &str, detail: &str) {
         stderr.contains(&format!("rig id `{rig_id}` is in use{detail}")),
         "{stderr}"
     );
-}
-
-fn timing(out: &Path) -> serde_json::Value {
-    serde_json::from_str(&std::fs::read_to_string(out.join("timing.json")).unwrap()).unwrap()
-}
-
-/// Every process of the run reports a tick loop that allocated nothing in
-/// steady state (after tick 100).
-fn assert_no_loop_allocations(timing: &serde_json::Value) {
-    for process in timing["processes"].as_array().unwrap() {
-        assert_eq!(process["loop_allocations"].as_u64(), Some(0), "{process}");
-    }
-}
-
-/// No process of the rig runs, and none of its files is left in shared
-/// memory or iceoryx2's directories.
-fn assert_nothing_left(rig_id: &str) {
-    for process in PROCESSES {
-        let left = pids_of(process, rig_id);
-        assert!(
-            left.is_empty(),
-            "{process} still running after the launcher exited: {left:?}"
-        );
-    }
-    let files = rig_tests::rig_files_left(rig_id);
-    assert!(files.is_empty(), "left behind: {files:?}");
 }
 
 #[test]
@@ -258,16 +212,11 @@ fn issue_13_forced_deadline_misses_allocate_nothing_in_any_process() {
     );
     // Past the warm-up (allocations are counted from tick 100): ~1000 rows.
     wait_rows(&rig_id, &out, 1_000_000);
-    for victim in PROCESSES {
-        let pid = pids_of(victim, &rig_id)
-            .first()
-            .copied()
-            .unwrap_or_else(|| panic!("{victim} not running"));
-        signal(pid, libc::SIGSTOP);
-        std::thread::sleep(Duration::from_millis(30));
-        signal(pid, libc::SIGCONT);
-        std::thread::sleep(Duration::from_millis(300));
-    }
+    hold_each_process(
+        &rig_id,
+        Duration::from_millis(30),
+        Duration::from_millis(300),
+    );
     let (output, _) = finish(child, Instant::now(), Duration::from_secs(60));
     assert_success(&output);
     let timing = timing(&out);
@@ -350,190 +299,6 @@ fn issue_13_a_process_that_finishes_first_keeps_its_ports_for_the_late_ones() {
     let _ = std::fs::remove_dir_all(dir);
 }
 
-/// A scenario long enough that a test can act on a running rig.
-fn long_scenario(dir: &Path) -> PathBuf {
-    let path = dir.join("long.toml");
-    std::fs::write(
-        &path,
-        "[scenario]\nname = \"long\"\nduration_s = 600.0\nseed = 1\n\n[reference]\nkind = \"hover\"\n\
-         position_world_m = [0.0, 0.0, 5.0]\n",
-    )
-    .unwrap();
-    path
-}
-
-fn spawn_run(scenario: &Path, out: &Path, rig_id: &str, extra: &[&str]) -> Child {
-    let mut command = Command::new(rig_binary());
-    command
-        .args([
-            "run",
-            scenario.to_str().unwrap(),
-            "--out",
-            out.to_str().unwrap(),
-            "--rig-id",
-            rig_id,
-        ])
-        .args(extra)
-        .stdout(Stdio::piped())
-        .stderr(Stdio::piped());
-    command.spawn().expect("spawn rig run")
-}
-
-/// Waits until `process` of `rig_id` is running and the run has started.
-fn wait_running(process: &str, rig_id: &str, out: &Path) -> i32 {
-    wait_rows(rig_id, out, 100_000);
-    pids_of(process, rig_id)
-        .first()
-        .copied()
-        .unwrap_or_else(|| panic!("{process} of rig {rig_id} is not running"))
-}
-
-/// Waits (at most 20 s) until the run's telemetry holds `bytes` (about a
-/// kilobyte a tick).
-fn wait_rows(rig_id: &str, out: &Path, bytes: u64) {
-    let deadline = Instant::now() + Duration::from_secs(20);
-    while !std::fs::metadata(out.join("telemetry.csv")).is_ok_and(|meta| meta.len() > bytes) {
-        assert!(
-            Instant::now() < deadline,
-            "rig {rig_id} never got going ({} has fewer than {bytes} bytes)",
-            out.join("telemetry.csv").display()
-        );
-        std::thread::sleep(Duration::from_millis(20));
-    }
-}
-
-/// Waits (bounded) for the launcher and returns its output and how long it
-/// took after `since`.
-fn finish(mut child: Child, since: Instant, bound: Duration) -> (Output, Duration) {
-    loop {
-        if let Ok(Some(_)) = child.try_wait() {
-            let elapsed = since.elapsed();
-            return (child.wait_with_output().unwrap(), elapsed);
-        }
-        if since.elapsed() > bound {
-            let _ = child.kill();
-            let output = child.wait_with_output().unwrap();
-            panic!(
-                "rig run still running {bound:?} after the fault: {}",
-                String::from_utf8_lossy(&output.stderr)
-            );
-        }
-        std::thread::sleep(Duration::from_millis(10));
-    }
-}
-
-/// Starts a run, waits until `victim` is running, sends it `sig`, and
-/// returns the launcher's exit code, stderr and how long it took after the
-/// signal (bounded: the test fails after 10 s).
-fn fault_run(
-    scenario: &Path,
-    out: &Path,
-    rig_id: &str,
-    extra: &[&str],
-    victim: &str,
-    sig: i32,
-) -> (Option<i32>, String, Duration) {
-    let child = spawn_run(scenario, out, rig_id, extra);
-    let pid = wait_running(victim, rig_id, out);
-    let signalled_at = Instant::now();
-    signal(pid, sig);
-    let (output, elapsed) = finish(child, signalled_at, Duration::from_secs(10));
-    let stderr = String::from_utf8_lossy(&output.stderr).into_owned();
-    (output.status.code(), stderr, elapsed)
-}
-
-fn signal(pid: i32, signal: i32) {
-    // SAFETY: sending a signal to a pid we looked up; no memory involved.
-    let result = unsafe { libc::kill(pid, signal) };
-    assert_eq!(result, 0, "kill({pid}, {signal}) failed");
-}
-
-#[test]
-fn kill_9_of_each_process_is_diagnosed_and_the_next_run_starts_clean() {
-    let _serial = serial();
-    let rig_id = unique_rig_id("kill9");
-    let dir = scratch_dir("kill9");
-    let scenario = long_scenario(&dir);
-    for victim in PROCESSES {
-        let out = dir.join(victim);
-        let (code, stderr, elapsed) = fault_run(
-            &scenario,
-            &out,
-            &rig_id,
-            &["--timeout-ms", "500"],
-            victim,
-            libc::SIGKILL,
-        );
-        assert_eq!(code, Some(4), "{victim}: {stderr}");
-        let headline = stderr
-            .lines()
-            .find(|line| line.starts_with("error: "))
-            .unwrap_or_default();
-        assert!(
-            headline.starts_with(&format!("error: {victim} was killed by signal 9 at tick ")),
-            "{victim}: {stderr}"
-        );
-        assert!(!stderr.contains("panicked"), "{stderr}");
-        // Bounded: detection is immediate (the launcher reaps the child), the
-        // rest is the diagnosis settle and the stop grace period.
-        assert!(
-            elapsed < Duration::from_secs(5),
-            "{victim}: took {elapsed:?}"
-        );
-        assert_nothing_left(&rig_id);
-    }
-    // The launcher removed the killed processes' dead nodes before it
-    // exited (checked above): the next run starts normally.
-    let output = run(
-        &scenario_path("hover-pulse"),
-        &dir.join("after"),
-        &rig_id,
-        &[],
-    );
-    assert_success(&output);
-    assert_nothing_left(&rig_id);
-    let _ = std::fs::remove_dir_all(dir);
-}
-
-#[test]
-fn a_stalled_process_is_named_within_its_timeout() {
-    let _serial = serial();
-    // SIGSTOP: the process is alive but stuck, the case PX4 lockstep users
-    // hit most. Lockstep uses the configured timeout; realtime 100 ms.
-    let rig_id = unique_rig_id("stall");
-    let dir = scratch_dir("stall");
-    let scenario = long_scenario(&dir);
-    for (mode, victim) in [
-        ("lockstep", "disturbance-proc"),
-        ("realtime", "controller-proc"),
-    ] {
-        let out = dir.join(mode);
-        let (code, stderr, elapsed) = fault_run(
-            &scenario,
-            &out,
-            &rig_id,
-            &["--mode", mode, "--timeout-ms", "300"],
-            victim,
-            libc::SIGSTOP,
-        );
-        assert_eq!(code, Some(4), "{mode}: {stderr}");
-        assert!(
-            stderr.contains(&format!("error: {victim} stalled or failed at tick")),
-            "{mode}: {stderr}"
-        );
-        let timeout = if mode == "lockstep" {
-            "within 300 ms"
-        } else {
-            "within 100 ms"
-        };
-        assert!(stderr.contains(timeout), "{mode}: {stderr}");
-        // Timeout + diagnosis settle (0.3 s) + stop grace before the kill (0.5 s).
-        assert!(elapsed < Duration::from_secs(3), "{mode}: took {elapsed:?}");
-        assert_nothing_left(&rig_id);
-    }
-    let _ = std::fs::remove_dir_all(dir);
-}
-
 #[test]
 fn rigs_with_different_ids_run_side_by_side() {
     let _serial = serial();
@@ -610,7 +375,7 @@ fn a_rig_id_in_use_is_refused_and_ctrl_c_stops_cleanly() {
     let (output, _) = finish(first, interrupted_at, Duration::from_secs(10));
     let stderr = String::from_utf8_lossy(&output.stderr);
     assert_eq!(output.status.code(), Some(130), "{stderr}");
-    assert!(stderr.contains("interrupted at tick"), "{stderr}");
+    assert!(stderr.contains("interrupted by SIGINT at tick"), "{stderr}");
     let telemetry = std::fs::read_to_string(first_out.join("telemetry.csv")).unwrap();
     assert!(
         telemetry.ends_with('\n'),

@@ -11,17 +11,27 @@ use std::process::Command;
 use std::time::{Duration, Instant};
 
 use rig::rerun::{SERIES_ENTITY, series, series_component, series_names_component};
-use rig_tests::{remove_rig_files, rig, rig_run, scenario_path, scratch_dir, unique_rig_id};
+use rig_tests::launcher::{
+    assert_nothing_left, finish, long_scenario, serial, signal, spawn_run, wait_rows,
+};
+use rig_tests::{
+    remove_rig_files, rerun_cli, rig, rig_run, scenario_path, scratch_dir, unique_rig_id,
+};
 
-fn rerun_cli() -> PathBuf {
-    let venv = std::env::var("QUADRIG_VENV").unwrap_or_else(|_| "/var/tmp/quadrig-venv".into());
-    let path = PathBuf::from(venv).join("bin/rerun");
+/// What `rerun rrd ARGS… RRD` prints, which must succeed.
+fn rrd_command(args: &[&str], rrd: &Path) -> String {
+    let output = Command::new(rerun_cli())
+        .arg("rrd")
+        .args(args)
+        .arg(rrd)
+        .output()
+        .expect("run rerun rrd");
     assert!(
-        path.exists(),
-        "{} not found: run scripts/install-test-deps.sh (pip rerun-sdk==0.36.3)",
-        path.display()
+        output.status.success(),
+        "rerun rrd {args:?}: {}",
+        String::from_utf8_lossy(&output.stderr)
     );
-    path
+    String::from_utf8_lossy(&output.stdout).into_owned()
 }
 
 /// Rows per (entity path, component) of the recording, from `rerun rrd
@@ -31,18 +41,8 @@ fn rerun_cli() -> PathBuf {
 type Rows = BTreeMap<String, BTreeMap<String, u64>>;
 
 fn rows_per_entity(rrd: &Path) -> Rows {
-    let output = Command::new(rerun_cli())
-        .args(["rrd", "print"])
-        .arg(rrd)
-        .output()
-        .expect("run rerun rrd print");
-    assert!(
-        output.status.success(),
-        "{}",
-        String::from_utf8_lossy(&output.stderr)
-    );
     let mut rows = Rows::new();
-    for line in String::from_utf8_lossy(&output.stdout).lines() {
+    for line in rrd_command(&["print"], rrd).lines() {
         // "Chunk(chunk_…) with 1000 rows (99.8 KiB) - /series - data columns: [quadrig:attitude_pitch …]"
         let Some(rest) = line.strip_prefix("Chunk(") else {
             continue;
@@ -133,12 +133,7 @@ fn assert_complete(rows: &Rows, prefix: &str, ticks: u64, timing: bool) {
 
 /// What `rerun rrd print` says of the recording: one line per chunk.
 fn rrd_print(rrd: &Path) -> String {
-    let output = Command::new(rerun_cli())
-        .args(["rrd", "print"])
-        .arg(rrd)
-        .output()
-        .expect("run rerun rrd print");
-    String::from_utf8_lossy(&output.stdout).into_owned()
+    rrd_command(&["print"], rrd)
 }
 
 /// The static line names of `/series` come before its first per-tick chunk
@@ -270,12 +265,7 @@ fn record_run(
 /// for each chunk: the cell of the column whose header is that component.
 fn timing_rows(rrd: &Path) -> Vec<Vec<f64>> {
     let entity = format!("/{SERIES_ENTITY}");
-    let output = Command::new(rerun_cli())
-        .args(["rrd", "print", "-vvv", "--entity", &entity])
-        .arg(rrd)
-        .output()
-        .expect("run rerun rrd print -vvv");
-    let text = String::from_utf8_lossy(&output.stdout);
+    let text = rrd_command(&["print", "-vvv", "--entity", &entity], rrd);
     let component = series_component("timing");
     let mut rows = Vec::new();
     // The timing column of the current chunk's table, if it has one (the
@@ -369,6 +359,113 @@ fn issue_5_rig_run_realtime_accounts_for_every_tick() {
         )),
         "{stdout}"
     );
+}
+
+/// The ticks of the rows of `/series` in the recording, in file order,
+/// from the `tick` timeline column of the tables `rerun rrd print -vvv`
+/// prints.
+fn series_ticks(rrd: &Path) -> Vec<u64> {
+    let entity = format!("/{SERIES_ENTITY}");
+    let text = rrd_command(&["print", "-vvv", "--entity", &entity], rrd);
+    let mut ticks = Vec::new();
+    let mut column = None;
+    for line in text.lines() {
+        let cells: Vec<&str> = line.split('┆').map(str::trim).collect();
+        if line.starts_with("Chunk(") {
+            column = None;
+        } else if line.contains("│ RowId") {
+            column = cells.iter().position(|cell| *cell == "tick");
+        } else if let Some(column) = column.filter(|_| line.contains("│ row_")) {
+            let tick = cells
+                .get(column)
+                .and_then(|cell| cell.replace(['#', ','], "").parse().ok())
+                .unwrap_or_else(|| panic!("unexpected row {line:?}"));
+            ticks.push(tick);
+        }
+    }
+    ticks
+}
+
+#[test]
+fn issue_16_sigint_and_sigterm_end_the_telemetry_and_the_recording_at_the_same_tick() {
+    let _serial = serial();
+    let rig_id = unique_rig_id("rerun_signals");
+    let dir = scratch_dir("rerun-signals");
+    let scenario = long_scenario(&dir);
+    for mode in ["lockstep", "realtime"] {
+        for (sig, name, code) in [
+            (libc::SIGINT, "SIGINT", 130),
+            (libc::SIGTERM, "SIGTERM", 143),
+        ] {
+            let case = format!("{mode} {name}");
+            let out = dir.join(format!("{mode}-{name}"));
+            let rrd = out.join("run.rrd");
+            let mut extra = vec!["--mode", mode, "--rerun", "save", rrd.to_str().unwrap()];
+            if mode == "realtime" {
+                // As record_run: scheduling gaps of a loaded machine are
+                // misses here, not stalls.
+                extra.extend(["--peer-timeout-ms", "5000"]);
+            }
+            let child = spawn_run(&scenario, &out, &rig_id, &extra);
+            // About two seconds of simulated time.
+            wait_rows(&rig_id, &out, 2_000_000);
+            signal(child.id() as i32, sig);
+            let (output, _) = finish(child, Instant::now(), Duration::from_secs(30));
+            let stderr = String::from_utf8_lossy(&output.stderr);
+            assert_eq!(output.status.code(), Some(code), "{case}: {stderr}");
+            let headline = stderr
+                .lines()
+                .find(|line| line.starts_with("error: "))
+                .unwrap_or_default();
+            // "error: interrupted by SIGINT at tick N; processes stopped,
+            // files finished; S ticks recorded to Rerun, D dropped"
+            let numbers: Vec<u64> = headline
+                .strip_prefix(&format!("error: interrupted by {name} at tick "))
+                .unwrap_or_else(|| panic!("{case}: {stderr}"))
+                .split(|c: char| !c.is_ascii_digit())
+                .filter_map(|number| number.parse().ok())
+                .collect();
+            let [tick, sent, dropped] = numbers[..] else {
+                panic!("{case}: {stderr}");
+            };
+            // The telemetry: whole rows, in order, through the tick named.
+            let csv = std::fs::read_to_string(out.join("telemetry.csv")).unwrap();
+            let csv_ticks: Vec<u64> = csv
+                .lines()
+                .skip(1)
+                .map(|row| row.split(',').next().unwrap().parse().unwrap())
+                .collect();
+            let rrd_ticks = series_ticks(&rrd);
+            assert_eq!(rrd_ticks.len() as u64, sent, "{case}");
+            assert_eq!(sent + dropped, csv_ticks.len() as u64, "{case}");
+            if mode == "lockstep" {
+                // Every tick, in both files, through tick N - 1.
+                assert!(csv_ticks.iter().copied().eq(0..tick), "{case}");
+                assert_eq!(rrd_ticks, csv_ticks, "{case}");
+            } else {
+                // Realtime: the launcher skips a tick whose samples its
+                // queues lost, and the recorder drops batches rather than
+                // wait, both counted; what is there is in order and ends
+                // where the telemetry ends when nothing was dropped.
+                assert!(csv_ticks.windows(2).all(|pair| pair[0] < pair[1]), "{case}");
+                assert!(csv_ticks.last().is_some_and(|last| *last < tick), "{case}");
+                if dropped == 0 {
+                    assert_eq!(rrd_ticks, csv_ticks, "{case}");
+                } else {
+                    assert!(rrd_ticks.iter().all(|t| csv_ticks.binary_search(t).is_ok()));
+                }
+            }
+            assert_nothing_left(&rig_id);
+            eprintln!(
+                "{case}: exit {code} at tick {tick}; telemetry {} rows through tick {:?}, recording {} rows through tick {:?}",
+                csv_ticks.len(),
+                csv_ticks.last(),
+                rrd_ticks.len(),
+                rrd_ticks.last()
+            );
+        }
+    }
+    let _ = std::fs::remove_dir_all(dir);
 }
 
 #[test]

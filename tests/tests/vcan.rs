@@ -552,6 +552,15 @@ fn issue_4_vcan_lockstep_helix_is_bit_identical_to_the_run_without_can() {
 /// deadlines, and tracks as in lockstep.
 const VM_PERIOD_US: u64 = 5000;
 
+/// Wall-clock µs per 1 ms tick of the realtime flights ([`vm_flight_args`]),
+/// whose result must match the in-process run: the slowest period the rig
+/// takes. On a slower day of the same VM the 5 ms period was not enough
+/// (2026-12-25: hover-pulse missed 4300 of 6000 plant deadlines, its
+/// commands went stale and it touched down at 5.7 s; helix missed 2154).
+/// At 10 ms the same day the plant missed 193 (hover-pulse) and 420 (helix),
+/// and both flew within 5.3 mm of the in-process RMSE.
+const FLIGHT_PERIOD_US: u64 = 10_000;
+
 /// The realtime run in `out` flew as the in-process run in `sim`: no
 /// touchdown, and each axis's position RMSE within `tolerance_m` of it
 /// (20 cm for the flights that prove the loop closes through CAN). The ESCs
@@ -582,17 +591,18 @@ pub(crate) fn assert_flies_as_in_process(out: &Path, sim: &Path, what: &str, tol
     }
 }
 
-/// A realtime flight's options on the VM: its slowed clock, 6 s of flight.
+/// A realtime flight's options on the VM: its slowed clock (`period_us`,
+/// [`FLIGHT_PERIOD_US`] unless ESCs already run on another), 6 s of flight.
 /// The emulated VM stalls for tens of ms at a time, so the detection limits
 /// for a dead peer or ESC are raised, and no time is spent spinning (2
 /// emulated cores for 6 processes). Misses are counted, not asserted: the
 /// flights are about the CAN path in realtime, not the VM's timing.
-pub(crate) fn vm_flight_args() -> Vec<String> {
+pub(crate) fn vm_flight_args(period_us: u64) -> Vec<String> {
     [
         "--mode",
         "realtime",
         "--period-us",
-        &VM_PERIOD_US.to_string(),
+        &period_us.to_string(),
         "--duration-s",
         "6",
         "--peer-timeout-ms",
@@ -615,7 +625,7 @@ fn realtime_flies(name: &str) {
     let scenario = scenario_path(name);
     sim_telemetry(&scenario, &dir.join("sim"), &["--duration-s", "6"]);
     let out = dir.join("can");
-    let mut args = vm_flight_args();
+    let mut args = vm_flight_args(FLIGHT_PERIOD_US);
     args.extend([
         "--can-log".to_string(),
         dir.join("bridge-can.log").display().to_string(),
@@ -636,7 +646,7 @@ fn realtime_flies(name: &str) {
         })
         .collect();
     let load = esc_bridge::busload::bus_load(&frames, 1e6).expect("frames");
-    let slowdown = VM_PERIOD_US as f64 / 1000.0;
+    let slowdown = FLIGHT_PERIOD_US as f64 / 1000.0;
     let (exact, worst_case) = (load.exact * slowdown, load.worst_case * slowdown);
     eprintln!(
         "{name}: bus load at 1 Mbit/s at real time: {:.1} % exact, {:.1} % worst case ({} frames in {:.2} s wall)",
@@ -675,16 +685,20 @@ fn realtime_flies(name: &str) {
     );
     // Paced on the slowed period: tick 5999 cannot be released before
     // 5999 periods after tick 0, and the emulated ESCs keep the same clock.
-    assert_eq!(timing["period_us"].as_u64(), Some(VM_PERIOD_US), "{timing}");
+    assert_eq!(
+        timing["period_us"].as_u64(),
+        Some(FLIGHT_PERIOD_US),
+        "{timing}"
+    );
     let wall_s = timing["wall_s"].as_f64().unwrap();
     assert!(
-        wall_s >= 5999.0 * VM_PERIOD_US as f64 * 1e-6,
+        wall_s >= 5999.0 * FLIGHT_PERIOD_US as f64 * 1e-6,
         "{wall_s} s wall"
     );
     let esc_sim = std::fs::read_to_string(out.join("logs/esc-sim.log")).unwrap();
     assert!(
         esc_sim.contains(&format!(
-            "realtime mode, slowed (a 1 ms tick every {VM_PERIOD_US} µs)"
+            "realtime mode, slowed (a 1 ms tick every {FLIGHT_PERIOD_US} µs)"
         )),
         "{esc_sim}"
     );
@@ -743,7 +757,7 @@ fn issue_15_vcan_rpm_command_flies_and_status_extended_reaches_the_bridge() {
     sim_telemetry(&scenario, &dir.join("sim"), &["--duration-s", "6"]);
     let out = dir.join("can");
     let log = dir.join("bridge-can.log");
-    let mut args = vm_flight_args();
+    let mut args = vm_flight_args(FLIGHT_PERIOD_US);
     args.extend(
         ["--esc-command", "rpm", "--can-log", log.to_str().unwrap()].map(ToString::to_string),
     );

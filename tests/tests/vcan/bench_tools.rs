@@ -339,7 +339,8 @@ fn fly_through(dir: &Path, file: &Path, calibration: &Calibration, ids: &[u8]) {
         ]
         .map(ToString::to_string)
         .into();
-        args.extend(crate::vm_flight_args());
+        // The clock of the ESCs this test started.
+        args.extend(crate::vm_flight_args(VM_PERIOD_US));
         args.extend(["--esc-calibration", file_arg].map(ToString::to_string));
         args.extend(extra.iter().map(ToString::to_string));
         args

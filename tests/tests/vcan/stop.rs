@@ -280,8 +280,12 @@ fn way_out(way: WayOut) {
     let stderr = std::fs::read_to_string(dir.join("rig.stderr")).unwrap();
     use std::os::unix::process::ExitStatusExt;
     match way {
-        WayOut::Interrupt | WayOut::Terminate => {
+        // 128 + the signal, as a shell reports it.
+        WayOut::Interrupt => {
             assert_eq!(status.code(), Some(130), "{way:?}: {status}\n{stderr}")
+        }
+        WayOut::Terminate => {
+            assert_eq!(status.code(), Some(143), "{way:?}: {status}\n{stderr}")
         }
         WayOut::LauncherKilled => assert_eq!(status.signal(), Some(libc::SIGKILL)),
         WayOut::ControllerSilent | WayOut::EscOffline => {
