@@ -37,6 +37,14 @@ pub fn assert_success(output: &Output) {
     );
 }
 
+/// The `error: …` line of a failed run's stderr (empty when there is none).
+pub fn error_line(stderr: &str) -> &str {
+    stderr
+        .lines()
+        .find(|line| line.starts_with("error: "))
+        .unwrap_or_default()
+}
+
 /// A run's `timing.json`.
 pub fn timing(out: &Path) -> serde_json::Value {
     serde_json::from_str(&std::fs::read_to_string(out.join("timing.json")).unwrap()).unwrap()

@@ -13,8 +13,8 @@ use std::path::Path;
 use std::time::{Duration, Instant};
 
 use rig_tests::launcher::{
-    PROCESSES, assert_nothing_left, assert_success, finish, hold_each_process, long_scenario,
-    monotonic_ns, serial, signal, spawn_run, wait_rows, wait_running,
+    PROCESSES, assert_nothing_left, assert_success, error_line, finish, hold_each_process,
+    long_scenario, monotonic_ns, serial, signal, spawn_run, wait_rows, wait_running,
 };
 use rig_tests::{pids_of, rig_run, scratch_dir, sim_telemetry, unique_rig_id};
 
@@ -78,10 +78,7 @@ fn issue_16_every_process_killed_or_stopped_in_either_mode_is_named_within_its_b
                 let stderr = String::from_utf8_lossy(&output.stderr);
                 assert_eq!(output.status.code(), Some(4), "{case}: {stderr}");
                 assert!(!stderr.contains("panicked"), "{case}: {stderr}");
-                let headline = stderr
-                    .lines()
-                    .find(|line| line.starts_with("error: "))
-                    .unwrap_or_default();
+                let headline = error_line(&stderr);
                 let named = match sig {
                     libc::SIGKILL => format!("error: {victim} was killed by signal 9 at tick "),
                     _ => format!("error: {victim} stalled or failed at tick "),

@@ -12,7 +12,7 @@ use std::time::{Duration, Instant};
 
 use rig::rerun::{SERIES_ENTITY, series, series_component, series_names_component};
 use rig_tests::launcher::{
-    assert_nothing_left, finish, long_scenario, serial, signal, spawn_run, wait_rows,
+    assert_nothing_left, error_line, finish, long_scenario, serial, signal, spawn_run, wait_rows,
 };
 use rig_tests::{
     remove_rig_files, rerun_cli, rig, rig_run, scenario_path, scratch_dir, unique_rig_id,
@@ -260,40 +260,45 @@ fn record_run(
     (output, rrd, timing)
 }
 
-/// The values of the timing series (component `quadrig:timing` of
-/// `/series`) per row, from the table that `rerun rrd print -vvv` prints
-/// for each chunk: the cell of the column whose header is that component.
-fn timing_rows(rrd: &Path) -> Vec<Vec<f64>> {
+/// The cells of column `header` of `/series`, one per row in file order,
+/// from the table `rerun rrd print -vvv` prints for each chunk (a chunk
+/// without that column, as the static chunk of line names, adds none).
+fn series_cells(rrd: &Path, header: &str) -> Vec<String> {
     let entity = format!("/{SERIES_ENTITY}");
     let text = rrd_command(&["print", "-vvv", "--entity", &entity], rrd);
-    let component = series_component("timing");
-    let mut rows = Vec::new();
-    // The timing column of the current chunk's table, if it has one (the
-    // static chunk of line names has not).
+    let mut cells_of_column = Vec::new();
     let mut column = None;
     for line in text.lines() {
         let cells: Vec<&str> = line.split('┆').map(str::trim).collect();
         if line.starts_with("Chunk(") {
             column = None;
         } else if line.contains("│ RowId") {
-            column = cells.iter().position(|cell| *cell == component);
+            column = cells.iter().position(|cell| *cell == header);
         } else if let Some(column) = column.filter(|_| line.contains("│ row_")) {
-            let values = cells
+            let cell = cells
                 .get(column)
-                .and_then(|cell| cell.strip_prefix('['))
+                .unwrap_or_else(|| panic!("unexpected row {line:?}"));
+            cells_of_column.push(cell.to_string());
+        }
+    }
+    cells_of_column
+}
+
+/// The values of the timing series (component `quadrig:timing`) per row.
+fn timing_rows(rrd: &Path) -> Vec<Vec<f64>> {
+    series_cells(rrd, &series_component("timing"))
+        .iter()
+        .map(|cell| {
+            cell.strip_prefix('[')
                 .and_then(|cell| cell.strip_suffix(']'))
                 // (`rrd print` shortens long cells with "…": the recorder
                 // keeps these short, whole ns in µs.)
-                .unwrap_or_else(|| panic!("unexpected row {line:?}"));
-            rows.push(
-                values
-                    .split(", ")
-                    .map(|value| value.trim().parse().unwrap())
-                    .collect(),
-            );
-        }
-    }
-    rows
+                .unwrap_or_else(|| panic!("unexpected cell {cell:?}"))
+                .split(", ")
+                .map(|value| value.trim().parse().unwrap())
+                .collect()
+        })
+        .collect()
 }
 
 #[test]
@@ -361,29 +366,17 @@ fn issue_5_rig_run_realtime_accounts_for_every_tick() {
     );
 }
 
-/// The ticks of the rows of `/series` in the recording, in file order,
-/// from the `tick` timeline column of the tables `rerun rrd print -vvv`
-/// prints.
+/// The ticks of the rows of `/series` in the recording, in file order
+/// (its `tick` timeline column).
 fn series_ticks(rrd: &Path) -> Vec<u64> {
-    let entity = format!("/{SERIES_ENTITY}");
-    let text = rrd_command(&["print", "-vvv", "--entity", &entity], rrd);
-    let mut ticks = Vec::new();
-    let mut column = None;
-    for line in text.lines() {
-        let cells: Vec<&str> = line.split('┆').map(str::trim).collect();
-        if line.starts_with("Chunk(") {
-            column = None;
-        } else if line.contains("│ RowId") {
-            column = cells.iter().position(|cell| *cell == "tick");
-        } else if let Some(column) = column.filter(|_| line.contains("│ row_")) {
-            let tick = cells
-                .get(column)
-                .and_then(|cell| cell.replace(['#', ','], "").parse().ok())
-                .unwrap_or_else(|| panic!("unexpected row {line:?}"));
-            ticks.push(tick);
-        }
-    }
-    ticks
+    series_cells(rrd, "tick")
+        .iter()
+        .map(|cell| {
+            cell.replace(['#', ','], "")
+                .parse()
+                .unwrap_or_else(|_| panic!("unexpected tick {cell:?}"))
+        })
+        .collect()
 }
 
 #[test]
@@ -413,10 +406,7 @@ fn issue_16_sigint_and_sigterm_end_the_telemetry_and_the_recording_at_the_same_t
             let (output, _) = finish(child, Instant::now(), Duration::from_secs(30));
             let stderr = String::from_utf8_lossy(&output.stderr);
             assert_eq!(output.status.code(), Some(code), "{case}: {stderr}");
-            let headline = stderr
-                .lines()
-                .find(|line| line.starts_with("error: "))
-                .unwrap_or_default();
+            let headline = error_line(&stderr);
             // "error: interrupted by SIGINT at tick N; processes stopped,
             // files finished; S ticks recorded to Rerun, D dropped"
             let numbers: Vec<u64> = headline

@@ -10,8 +10,8 @@ use std::process::Command;
 use std::time::{Duration, Instant};
 
 use rig_tests::launcher::{
-    assert_nothing_left, assert_success, finish, long_scenario, serial, signal, spawn_run,
-    wait_rows,
+    assert_nothing_left, assert_success, error_line, finish, long_scenario, serial, signal,
+    spawn_run, wait_rows,
 };
 use rig_tests::{rerun_cli, rig, scenario_path, scratch_dir, unique_rig_id};
 
@@ -49,14 +49,6 @@ impl Drop for Tmpfs {
     }
 }
 
-/// The error line of a failed run.
-fn headline(stderr: &str) -> &str {
-    stderr
-        .lines()
-        .find(|line| line.starts_with("error: "))
-        .unwrap_or_default()
-}
-
 #[test]
 fn issue_16_a_full_disk_under_telemetry_csv_exits_3_naming_it_and_keeps_the_rows_written() {
     let _serial = serial();
@@ -76,7 +68,7 @@ fn issue_16_a_full_disk_under_telemetry_csv_exits_3_naming_it_and_keeps_the_rows
         "error: cannot write {}: No space left on device",
         csv.display()
     );
-    assert!(headline(&stderr).starts_with(&named), "{stderr}");
+    assert!(error_line(&stderr).starts_with(&named), "{stderr}");
     assert!(!stderr.contains("panicked"), "{stderr}");
     assert_nothing_left(&rig_id);
     // What was written stays readable: a header, then whole rows of
@@ -98,7 +90,7 @@ fn issue_16_a_full_disk_under_telemetry_csv_exits_3_naming_it_and_keeps_the_rows
     eprintln!(
         "{} whole rows before the disk was full: {}",
         whole.len(),
-        headline(&stderr)
+        error_line(&stderr)
     );
     drop(disk);
     let _ = std::fs::remove_dir_all(dir);
@@ -128,7 +120,7 @@ fn issue_16_a_full_disk_under_the_recording_exits_3_naming_it_and_keeps_it_reada
     let stderr = String::from_utf8_lossy(&output.stderr);
     assert_eq!(output.status.code(), Some(3), "{stderr}");
     let named = format!("error: Rerun: cannot write {}: ", rrd.display());
-    assert!(headline(&stderr).starts_with(&named), "{stderr}");
+    assert!(error_line(&stderr).starts_with(&named), "{stderr}");
     assert!(stderr.contains("No space left on device"), "{stderr}");
     assert!(!stderr.contains("panicked"), "{stderr}");
     assert_nothing_left(&rig_id);
@@ -215,7 +207,7 @@ fn issue_16_a_full_dev_shm_is_one_clear_error_not_a_hang() {
     );
     assert_eq!(output.status.code(), Some(4), "{stderr}");
     assert!(!stderr.contains("panicked"), "{stderr}");
-    let line = headline(&stderr);
+    let line = error_line(&stderr);
     assert!(
         line.starts_with("error: /dev/shm has ") && line.contains(" KiB free; "),
         "{stderr}"
