@@ -182,7 +182,11 @@ impl CanBus for LoopbackBus {
 /// Writes every frame sent and received in `candump -L` format
 /// (`(seconds.micros) iface ID#DATA`), the format `canplayer` replays and
 /// `socketcan::dump::Reader` parses. Only DroneCAN (extended data) frames
-/// are logged; foreign frames are counted by the caller instead.
+/// are logged; foreign frames are counted by the caller instead. Frames the
+/// kernel dropped on a full receive queue are marked where they were lost
+/// by the line `candump -d` writes (`DROPCOUNT: dropped N CAN frames on
+/// 'iface' socket (total drops M)`), so a gap in the log is never silent;
+/// `canplayer` refuses such a line, as it does in candump's own logs.
 pub struct CanLog<W: Write> {
     out: W,
     interface: String,
@@ -206,6 +210,17 @@ impl<W: Write> CanLog<W> {
         )
     }
 
+    /// Marks `dropped` frames lost just before the next frame logged,
+    /// `total` since the socket opened (candump's `-d` line).
+    pub fn record_drops(&mut self, dropped: u64, total: u64) -> std::io::Result<()> {
+        let plural = if dropped == 1 { "" } else { "s" };
+        writeln!(
+            self.out,
+            "DROPCOUNT: dropped {dropped} CAN frame{plural} on '{}' socket (total drops {total})",
+            self.interface
+        )
+    }
+
     /// Flushes the writer.
     pub fn flush(&mut self) -> std::io::Result<()> {
         self.out.flush()
@@ -219,6 +234,8 @@ pub struct LoggedBus<B: CanBus, W: Write, C: FnMut() -> f64> {
     pub bus: B,
     log: CanLog<W>,
     clock: C,
+    /// The bus's drop counter as last written to the log.
+    drops_logged: u64,
     /// First log write error (the run goes on; the caller reports it).
     pub log_error: Option<std::io::Error>,
 }
@@ -232,7 +249,21 @@ impl<B: CanBus, W: Write, C: FnMut() -> f64> LoggedBus<B, W, C> {
             bus,
             log,
             clock,
+            drops_logged: 0,
             log_error: None,
+        }
+    }
+
+    /// Writes the receive-queue drops the bus reported since the last
+    /// frame logged (the kernel reports them with the frame read after).
+    fn log_drops(&mut self) {
+        let total = self.bus.rx_overflow_frames();
+        if total > self.drops_logged && self.log_error.is_none() {
+            let dropped = total - self.drops_logged;
+            self.drops_logged = total;
+            if let Err(error) = self.log.record_drops(dropped, total) {
+                self.log_error = Some(error);
+            }
         }
     }
 
@@ -264,6 +295,7 @@ impl<B: CanBus, W: Write, C: FnMut() -> f64> CanBus for LoggedBus<B, W, C> {
 
     fn receive(&mut self, timeout: Duration) -> Result<Option<Received>, LinkError> {
         let received = self.bus.receive(timeout)?;
+        self.log_drops();
         if let Some(Received::Frame(frame)) = &received {
             let frame = *frame;
             self.log(&frame);
@@ -324,6 +356,58 @@ mod tests {
             [
                 "(1702450000.001000) loop0 1F04060A#E80F407B82E80FC0",
                 "(1702450000.002000) loop0 1F015514#7B000000000000C0",
+            ]
+        );
+    }
+
+    /// A loopback end whose kernel "dropped" `dropped` frames so far.
+    struct DroppingBus {
+        inner: LoopbackBus,
+        dropped: Rc<RefCell<u64>>,
+    }
+
+    impl CanBus for DroppingBus {
+        fn interface(&self) -> &str {
+            self.inner.interface()
+        }
+        fn send(&mut self, frame: &CanFrame) -> Result<(), LinkError> {
+            self.inner.send(frame)
+        }
+        fn receive(&mut self, timeout: Duration) -> Result<Option<Received>, LinkError> {
+            self.inner.receive(timeout)
+        }
+        fn rx_overflow_frames(&self) -> u64 {
+            *self.dropped.borrow()
+        }
+    }
+
+    #[test]
+    fn logged_bus_marks_receive_queue_drops_where_they_were_reported() {
+        let (a, mut b) = LoopbackBus::pair();
+        let dropped = Rc::new(RefCell::new(0));
+        let bus = DroppingBus {
+            inner: a,
+            dropped: dropped.clone(),
+        };
+        let mut logged = LoggedBus::new(bus, Vec::new(), || 1_702_450_000.5);
+        let frame = CanFrame::new(0x1F01_5514, &[0x7B, 0xC0]).expect("frame");
+        for total in [0, 3, 3, 4] {
+            *dropped.borrow_mut() = total;
+            b.send(&frame).expect("send");
+            assert!(logged.receive(Duration::ZERO).expect("rx").is_some());
+        }
+        let text = String::from_utf8(logged.log.out.clone()).expect("utf8");
+        let lines: Vec<&str> = text.lines().collect();
+        let frame_line = "(1702450000.500000) loop0 1F015514#7BC0";
+        assert_eq!(
+            lines,
+            [
+                frame_line,
+                "DROPCOUNT: dropped 3 CAN frames on 'loop0' socket (total drops 3)",
+                frame_line,
+                frame_line,
+                "DROPCOUNT: dropped 1 CAN frame on 'loop0' socket (total drops 4)",
+                frame_line,
             ]
         );
     }

@@ -358,6 +358,9 @@ fn tick_loop(
                 })
             }));
             stop_sequence(bus, bridge);
+            // The stop's own receive-queue drops, for the summary below (the
+            // run's counters went to the launcher with the last tick).
+            bridge.rx_overflowed(bus.rx_overflow_frames());
             if let Some((path, error)) = port.finish_log() {
                 // A log that lost frames is a warning, not a failure.
                 eprintln!(

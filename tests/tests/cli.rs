@@ -246,7 +246,7 @@ fn can_load_scales_a_slowed_log_to_real_time() {
     // 11 RawCommand frames (priority 16, node 10), one per tick of a run at
     // 5000 µs per tick: 50 ms of wall time, 10 ms of simulated time.
     let id = (16u32 << 24) | (1030 << 8) | 10;
-    let text: String = (0..11)
+    let mut text: String = (0..11)
         .map(|tick| {
             format!(
                 "({:.6}) vcan0 {id:08X}#00000000C0\n",
@@ -254,6 +254,9 @@ fn can_load_scales_a_slowed_log_to_real_time() {
             )
         })
         .collect();
+    // A logger's own losses (candump -d, the bridge's --can-log) are
+    // reported, not mistaken for frames.
+    text.push_str("DROPCOUNT: dropped 3 CAN frames on 'vcan0' socket (total drops 3)\n");
     std::fs::write(&log, text).unwrap();
     let rate = |extra: &[&str]| -> f64 {
         let mut args = vec!["can-load", log.to_str().unwrap()];
@@ -264,6 +267,10 @@ fn can_load_scales_a_slowed_log_to_real_time() {
             output.status.success(),
             "{stdout}{}",
             String::from_utf8_lossy(&output.stderr)
+        );
+        assert!(
+            stdout.contains("the logger lost 3 frames (DROPCOUNT lines)"),
+            "{stdout}"
         );
         let line = stdout
             .lines()

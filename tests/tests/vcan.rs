@@ -179,8 +179,9 @@ impl Capture {
 const MARKER_ID: u32 = 0x1FFF_FFFF;
 
 /// A `candump -L` log: its frames, and how many frames candump reported
-/// it dropped itself (`-d`: it fell behind the bus) before each frame.
-struct Log {
+/// it dropped itself (`-d`: it fell behind the bus) before each frame. The
+/// bridge's `--can-log` marks its own receive-queue drops the same way.
+pub(crate) struct Log {
     frames: Vec<CanFrame>,
     /// Each frame's time stamp, s.
     times_s: Vec<f64>,
@@ -194,6 +195,19 @@ struct Log {
 impl Log {
     fn dropped(&self) -> u64 {
         self.dropped_before.iter().sum::<u64>() + self.dropped_at_end
+    }
+
+    /// Frames lost from `time_s` on: those reported with a frame stamped
+    /// then or later (they were lost since the frame before it), and at
+    /// the end.
+    fn dropped_since(&self, time_s: f64) -> u64 {
+        self.times_s
+            .iter()
+            .zip(&self.dropped_before)
+            .filter(|(stamp, _)| **stamp >= time_s)
+            .map(|(_, dropped)| dropped)
+            .sum::<u64>()
+            + self.dropped_at_end
     }
 
     /// Only the frames node `node` sent (the source is a CAN id's low 7
@@ -433,9 +447,10 @@ fn lockstep_matches_run_without_can(name: &str, duration_s: &str, limits: &[&str
     // The bridge's --can-log: exactly one RawCommand per tick, then the stop
     // sequence (zeros for 300 ms, three disarms), and the 4 Status
     // answering each command of the ticks (those answering the stop's
-    // zeros may come after the bridge stopped listening).
+    // zeros may come after the bridge stopped listening, or be lost on its
+    // full receive queue while it stops: the VM can stall it for longer
+    // than the queue lasts; the log marks each loss where it happened).
     let logged = read_log(&bridge_log);
-    assert_eq!(logged.dropped(), 0);
     let census_log = census(&logged);
     let summary = |census: &BusCensus| {
         format!(
@@ -449,6 +464,15 @@ fn lockstep_matches_run_without_can(name: &str, duration_s: &str, limits: &[&str
     };
     let stopped = stop::stop_seen(&census_log, Some(ticks as usize));
     stop::assert_full_stop(&stopped, "end of the run, the bridge's log");
+    assert_eq!(
+        logged.dropped(),
+        logged.dropped_since(stopped.first_zero_s),
+        "the bridge lost frames before its stop sequence"
+    );
+    eprintln!(
+        "{name}: the bridge lost {} frames on its receive queue during the stop",
+        logged.dropped()
+    );
     let stop_zeros = stopped.zeros as u64;
     assert_eq!(
         census_log.raw_commands.len() as u64,
@@ -478,7 +502,7 @@ fn lockstep_matches_run_without_can(name: &str, duration_s: &str, limits: &[&str
     let dropped = capture.dropped();
     stop::assert_stop_on_bus(
         &stop::stop_seen(&census_bus, None),
-        dropped,
+        &capture,
         "end of the run, candump",
     );
     let expected_commands = ticks + stop_zeros;
@@ -562,14 +586,14 @@ const VM_PERIOD_US: u64 = 5000;
 const FLIGHT_PERIOD_US: u64 = 10_000;
 
 /// The realtime run in `out` flew as the in-process run in `sim`: no
-/// touchdown, and each axis's position RMSE within `tolerance_m` of it
-/// (20 cm for the flights that prove the loop closes through CAN). The ESCs
-/// report on their own clock (status up to 20 ms old) and a VM stall delays
-/// some ticks, so the telemetry is not identical: VM runs measured at most
-/// 1.1 mm (helix) and 5.2 mm (hover-pulse's z, before the spool-up) of RMSE
-/// difference. At 5 ms per tick even a 250 ms stall is 50 ms of simulated
-/// time on held commands; 20 cm is far above that and far below a loop that
-/// diverges or is not closed through CAN.
+/// touchdown, and each axis's position RMSE within `tolerance_m` of it.
+/// The ESCs report on their own clock (status up to 20 ms old) and a VM
+/// stall delays some ticks, so the telemetry is not identical. Measured in
+/// the VM at [`FLIGHT_PERIOD_US`], the RMSE differed by at most 1.1 mm
+/// (helix) and 5.3 mm (hover-pulse's z); the flights take 2 cm, about four times
+/// the largest, so that a day with twice the misses still passes and a
+/// loop that is not closed through CAN (metres off) or runs on stale
+/// feedback throughout (centimetres) does not.
 pub(crate) fn assert_flies_as_in_process(out: &Path, sim: &Path, what: &str, tolerance_m: f64) {
     let metrics = |dir: &Path| -> serde_json::Value {
         serde_json::from_str(&std::fs::read_to_string(dir.join("metrics.json")).unwrap()).unwrap()
@@ -656,7 +680,7 @@ fn realtime_flies(name: &str) {
         load.duration_s
     );
     assert!(worst_case <= 0.40, "{load:?} ×{slowdown}");
-    assert_flies_as_in_process(&out, &dir.join("sim"), name, 0.2);
+    assert_flies_as_in_process(&out, &dir.join("sim"), name, 0.02);
     let timing = timing(&out);
     let link = &timing["esc_link"];
     // esc.Status at 50 Hz per ESC over the run's 6 s at least (the bridge

@@ -37,8 +37,27 @@ pub fn execute(args: CanLoadArgs) -> Result<(), Failure> {
         .with_context(|| format!("cannot read {}", path.display()))
         .map_err(Failure::input)?;
     let mut frames = Vec::new();
+    let mut lost = 0u64;
     for (number, line) in text.lines().enumerate() {
         if line.trim().is_empty() {
+            continue;
+        }
+        // `candump -d` and the bridge's --can-log mark frames the logger
+        // lost on a full receive queue: "DROPCOUNT: dropped N CAN frame…".
+        if let Some(rest) = line.strip_prefix("DROPCOUNT: dropped ") {
+            let count = rest
+                .split_whitespace()
+                .next()
+                .and_then(|count| count.parse::<u64>().ok())
+                .with_context(|| {
+                    format!(
+                        "{}:{}: {line:?}: a DROPCOUNT line must give its count",
+                        path.display(),
+                        number + 1
+                    )
+                })
+                .map_err(Failure::input)?;
+            lost += count;
             continue;
         }
         let (timestamp_s, _, frame) = parse_candump_line(line)
@@ -95,5 +114,8 @@ pub fn execute(args: CanLoadArgs) -> Result<(), Failure> {
         100.0 * load.exact,
         100.0 * load.worst_case
     );
+    if lost > 0 {
+        println!("the logger lost {lost} frames (DROPCOUNT lines): the bus carried more than this");
+    }
     Ok(())
 }

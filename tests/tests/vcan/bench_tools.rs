@@ -262,7 +262,8 @@ fn esc_test_spins_only(dir: &Path, index: usize, node_id: u8) {
     }
     // On the bus: our RawCommands gave only slot `index` a throttle, never
     // above 10 %, and ended in zeros for 300 ms, then disarm.
-    let ours = census(&log.sent_by(TOOL_NODE_ID));
+    let ours_log = log.sent_by(TOOL_NODE_ID);
+    let ours = census(&ours_log);
     assert!(ours.raw_commands.len() > 100, "{}", ours.raw_commands.len());
     for slots in &ours.raw_commands {
         assert_eq!(slots.len(), 4, "{slots:?}");
@@ -276,7 +277,7 @@ fn esc_test_spins_only(dir: &Path, index: usize, node_id: u8) {
     }
     assert!(ours.raw_commands.iter().any(|slots| slots[index] == raw));
     let stopped = crate::stop::stop_seen(&ours, None);
-    crate::stop::assert_stop_on_bus(&stopped, log.dropped(), "esc-test's end");
+    crate::stop::assert_stop_on_bus(&stopped, &ours_log, "esc-test's end");
 }
 
 /// Step 5: `rig esc-calibrate` steps the four ESCs through 8 levels and

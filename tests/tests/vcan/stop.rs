@@ -16,8 +16,8 @@ use rig_tests::{remove_rig_files, rig_binary, scenario_path, scratch_dir, unique
 
 use crate::node_services::{Reaped, wait_for_line};
 use crate::{
-    BRIDGE_NODE_ID, BusCensus, Capture, VM_PERIOD_US, census, interface, read_log, require_bus,
-    serial,
+    BRIDGE_NODE_ID, BusCensus, Capture, Log, VM_PERIOD_US, census, interface, read_log,
+    require_bus, serial,
 };
 
 /// A command the bridge sent, decoded.
@@ -36,6 +36,8 @@ pub(crate) struct StopSeen {
     pub(crate) zeros: usize,
     /// From the first to the last of them, s.
     pub(crate) zero_span_s: f64,
+    /// The first of them, s (the log's clock).
+    pub(crate) first_zero_s: f64,
     /// ArmingStatus DISARMED after them.
     pub(crate) disarmed: usize,
     /// SafetyState SAFETY_ON after them.
@@ -75,13 +77,14 @@ pub(crate) fn stop_seen(census: &BusCensus, start: Option<usize>) -> StopSeen {
                 .unwrap_or_else(|| panic!("no zero RawCommand after the last non-zero one"))
         }
     };
+    let first_time_s = census.commands[first].0;
     let mut seen = StopSeen {
         zeros: 0,
         zero_span_s: 0.0,
+        first_zero_s: first_time_s,
         disarmed: 0,
         safety_on: 0,
     };
-    let first_time_s = census.commands[first].0;
     for (position, (time_s, sent)) in census.commands.iter().enumerate().skip(first) {
         let context = || format!("command {position} at {time_s:.4} s: {sent:?} ({seen:?})");
         match sent {
@@ -119,20 +122,21 @@ pub(crate) fn assert_full_stop(seen: &StopSeen, what: &str) {
     assert_eq!((seen.disarmed, seen.safety_on), (3, 3), "{what}: {seen:?}");
 }
 
-/// What candump must still show of it, having lost `dropped` frames (it
-/// falls behind in the emulated VM; once it saw 2 of the 6 disarm frames,
-/// and 139 zeros of about 250): zeros for most of the 300 ms, at least one
-/// disarm after them, and all six disarms but for what it lost.
-pub(crate) fn assert_stop_on_bus(seen: &StopSeen, dropped: u64, what: &str) {
+/// What candump (`log`) must still show of it: zeros for most of the
+/// 300 ms, and all six disarm frames but for what candump reported it lost
+/// from the first zero it saw on. It falls behind in the emulated VM: once
+/// it saw 2 of the 6 disarm frames and 139 zeros of about 250, once none of
+/// the disarms, having lost the frames around them.
+pub(crate) fn assert_stop_on_bus(seen: &StopSeen, log: &Log, what: &str) {
     assert!(
         seen.zero_span_s >= 0.25,
         "{what}: candump saw zeros for less than 250 ms: {seen:?}"
     );
     let disarms = (seen.disarmed + seen.safety_on) as u64;
-    assert!(disarms >= 1, "{what}: candump saw no disarm: {seen:?}");
+    let dropped = log.dropped_since(seen.first_zero_s);
     assert!(
         disarms + dropped >= 2 * u64::from(esc_bridge::bridge::DISARM_REPEATS),
-        "{what}: candump saw {disarms} disarm frames and dropped only {dropped}: {seen:?}"
+        "{what}: candump saw {disarms} disarm frames and dropped only {dropped} from the stop's first zero on: {seen:?}"
     );
 }
 
@@ -303,12 +307,15 @@ fn way_out(way: WayOut) {
         "{way:?}:\n{bridge_text}"
     );
 
+    // The bridge's own frames are all in its log, whatever it lost of the
+    // ESCs' answers on a full receive queue (marked there, and excused only
+    // in what it received).
     let logged = read_log(&bridge_log);
-    assert_eq!(logged.dropped(), 0);
     let from_bridge = stop_seen(&census(&logged.sent_by(BRIDGE_NODE_ID)), None);
     assert_full_stop(&from_bridge, &format!("{way:?}, the bridge's log"));
-    let on_bus = stop_seen(&census(&capture.sent_by(BRIDGE_NODE_ID)), None);
-    assert_stop_on_bus(&on_bus, capture.dropped(), &format!("{way:?}, candump"));
+    let on_bus_log = capture.sent_by(BRIDGE_NODE_ID);
+    let on_bus = stop_seen(&census(&on_bus_log), None);
+    assert_stop_on_bus(&on_bus, &on_bus_log, &format!("{way:?}, candump"));
     eprintln!("{way:?}: bridge log {from_bridge:?}; candump {on_bus:?}");
     // The emulated ESCs saw it, where they outlived the run's end.
     if !matches!(way, WayOut::EscOffline | WayOut::LauncherKilled) {
