@@ -52,6 +52,20 @@ pub fn rerun_cli() -> PathBuf {
     path
 }
 
+/// The test venv's Python (`$QUADRIG_PYTHON`, default the venv's), with
+/// rerun-sdk, pyarrow and pydronecan. A missing one fails the test.
+pub fn venv_python() -> PathBuf {
+    let path = std::env::var_os("QUADRIG_PYTHON")
+        .map(PathBuf::from)
+        .unwrap_or_else(|| PathBuf::from("/var/tmp/quadrig-venv/bin/python"));
+    assert!(
+        path.exists(),
+        "{} not found: run scripts/install-test-deps.sh",
+        path.display()
+    );
+    path
+}
+
 /// Runs the `rig` binary with `args` and returns what it did.
 pub fn rig(args: &[&str]) -> std::process::Output {
     std::process::Command::new(rig_binary())

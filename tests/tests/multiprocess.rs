@@ -87,7 +87,7 @@ fn two_lockstep_runs_are_identical() {
 
 #[test]
 fn realtime_matches_lockstep_until_its_first_deadline_miss() {
-    let timing = realtime_against_lockstep("realtime", None, &[]);
+    let timing = realtime_against_lockstep("realtime", None, 1000);
     assert_eq!(timing["period_us"].as_u64(), Some(1000), "{timing}");
 }
 
@@ -95,7 +95,7 @@ fn realtime_matches_lockstep_until_its_first_deadline_miss() {
 fn a_slowed_realtime_run_keeps_its_period_and_matches_lockstep() {
     // `--period-us` slows the wall clock only: the same 1 ms ticks, the
     // same telemetry, released every 4 ms (2 s of it: 8 s of wall time).
-    let timing = realtime_against_lockstep("realtime_slowed", Some("2"), &["--period-us", "4000"]);
+    let timing = realtime_against_lockstep("realtime_slowed", Some("2"), 4000);
     assert_eq!(timing["period_us"].as_u64(), Some(4000), "{timing}");
     let ticks = timing["ticks"].as_u64().unwrap();
     let wall_s = timing["wall_s"].as_f64().unwrap();
@@ -107,23 +107,24 @@ fn a_slowed_realtime_run_keeps_its_period_and_matches_lockstep() {
     );
 }
 
-/// Runs hover-step (for `duration_s`, default its own) in realtime with
-/// `extra`, compares its telemetry with the in-process run up to the first
-/// deadline miss (all of it without one) and returns `timing.json`.
+/// Runs hover-step (for `duration_s`, default its own) in realtime at
+/// `period_us` per tick, compares its telemetry with the in-process run up
+/// to the first deadline miss (all of it without one), bounds its misses
+/// by the machine's floor and returns `timing.json`.
 ///
 /// What holds on a loaded 2-core machine, and so is all that is asserted:
 /// a realtime run may miss any tick, the first included (the VM stalls for
 /// milliseconds, and the empty paced loop misses too), so the rows before
 /// the first miss are compared, however few; every tick has its row or is
-/// counted as dropped; the misses are counted consistently; no loop
-/// allocates. The run itself must not fail: a scheduling gap is a miss
-/// here, not a stall (the 5 s peer timeout is about 300 times the longest
-/// stall the empty paced loop saw on this VM, 17 ms; stall detection has
-/// its own test below).
+/// counted as dropped; the misses are counted consistently and bounded by
+/// [`assert_misses_near_the_floor`]; no loop allocates. The run itself must
+/// not fail: a scheduling gap is a miss here, not a stall (the 5 s peer
+/// timeout is about 300 times the longest stall the empty paced loop saw on
+/// this VM, 17 ms; stall detection has its own test below).
 fn realtime_against_lockstep(
     test: &str,
     duration_s: Option<&str>,
-    extra: &[&str],
+    period_us: u64,
 ) -> serde_json::Value {
     let _serial = serial();
     let rig_id = unique_rig_id(test);
@@ -131,9 +132,25 @@ fn realtime_against_lockstep(
     let scenario = scenario_path("hover-step");
     let duration: Vec<&str> = duration_s.map_or(vec![], |s| vec!["--duration-s", s]);
     let expected = sim_telemetry(&scenario, &dir.join("sim"), &duration);
-    let mut args = vec!["--mode", "realtime", "--peer-timeout-ms", "5000"];
+    let ticks = expected.iter().filter(|byte| **byte == b'\n').count() as u64 - 1;
+    // The floor, during the run on the same machine: the empty loop paced
+    // on the same period for as many ticks, sleeping to each release
+    // without the plant's spin (a fifth spinner would take a core's fifth
+    // from the rig). Measured before the run instead, it did not predict
+    // the run: 0 floor misses came with 141-238 rig misses, 8 with none.
+    let floor = std::thread::spawn(move || {
+        rig_ipc::realtime::timer_baseline(ticks, period_us * 1000, 0).unwrap()
+    });
+    let period = period_us.to_string();
+    let mut args = vec![
+        "--mode",
+        "realtime",
+        "--peer-timeout-ms",
+        "5000",
+        "--period-us",
+        &period,
+    ];
     args.extend_from_slice(&duration);
-    args.extend_from_slice(extra);
     let out = dir.join("rt");
     let output = run(&scenario, &out, &rig_id, &args);
     assert_success(&output);
@@ -177,6 +194,7 @@ fn realtime_against_lockstep(
         "{test}: first miss {first_miss:?}, {} rows compared",
         rows - 1
     );
+    assert_misses_near_the_floor(test, processes, &floor.join().unwrap());
     // Realtime tick loops allocate nothing in steady state either, deadline
     // misses (and their warnings) included.
     assert_no_loop_allocations(&timing);
@@ -490,4 +508,46 @@ fn a_rig_id_with_live_nodes_and_no_launcher_is_refused() {
     );
     assert_nothing_left(&rig_id);
     let _ = std::fs::remove_dir_all(dir);
+}
+
+/// A process may miss this many deadlines per miss of the empty paced loop
+/// run beside it ([`assert_misses_near_the_floor`]).
+const MISSES_PER_FLOOR_MISS: u64 = 10;
+
+/// And this many on top, for a floor of a few misses.
+const MISSES_OVER_FLOOR: u64 = 20;
+
+/// Each process's deadline misses stay near what the machine itself
+/// allows, measured during the run by the empty paced loop (`floor`, the
+/// same ticks at the same period): at most
+/// `MISSES_PER_FLOOR_MISS · floor + MISSES_OVER_FLOOR` of them.
+///
+/// A machine stall that makes the empty loop miss k deadlines makes every
+/// process of the rig miss about k as well, and more when it comes while
+/// the four processes share the two cores (a tick needs all four in time,
+/// and the consumers spin near each release). Measured on this kind of
+/// machine, idle, 8000 ticks at 1 ms (floor → the worst process): 0 → 1,
+/// 5 → 6, 10 → 29, 38 → 166, at most 4.4 times the floor and 20 above it;
+/// the factor and the slack leave twice that.
+fn assert_misses_near_the_floor(
+    test: &str,
+    processes: &[serde_json::Value],
+    floor: &rig_ipc::realtime::TimerBaseline,
+) {
+    for process in processes {
+        let misses =
+            process["misses"].as_u64().unwrap() + process["grace_misses"].as_u64().unwrap();
+        let bound = MISSES_PER_FLOOR_MISS * floor.misses + MISSES_OVER_FLOOR;
+        eprintln!(
+            "{test}: {} missed {misses} of {} ticks; the empty paced loop {} (bound {bound})",
+            process["process"], floor.ticks, floor.misses
+        );
+        assert!(
+            misses <= bound,
+            "{test}: {} missed {misses} deadlines in {} ticks, the empty paced loop {} just before (bound {bound})",
+            process["process"],
+            floor.ticks,
+            floor.misses
+        );
+    }
 }

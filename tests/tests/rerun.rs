@@ -16,6 +16,7 @@ use rig_tests::launcher::{
 };
 use rig_tests::{
     remove_rig_files, rerun_cli, rig, rig_run, scenario_path, scratch_dir, unique_rig_id,
+    venv_python,
 };
 
 /// What `rerun rrd ARGS… RRD` prints, which must succeed.
@@ -202,12 +203,142 @@ fn record_sim(scenario: &str, duration_s: &str, dir: &Path) -> PathBuf {
     rrd
 }
 
+/// The `telemetry.csv` columns of each line of each scalar series, in
+/// the series' order, written out here rather than taken from the
+/// recorder, so a series that plots the wrong value fails.
+const SERIES_COLUMNS: &[(&str, &[&str])] = &[
+    ("attitude_roll", &["roll", "roll_ref"]),
+    ("attitude_pitch", &["pitch", "pitch_ref"]),
+    ("attitude_yaw", &["yaw", "yaw_ref"]),
+    ("eso_z1", &["eso_z1_roll", "eso_z1_pitch", "eso_z1_yaw"]),
+    ("eso_z2", &["eso_z2_roll", "eso_z2_pitch", "eso_z2_yaw"]),
+    ("eso_z3", &["eso_z3_roll", "eso_z3_pitch", "eso_z3_yaw"]),
+    (
+        "motors",
+        &[
+            "w1_cmd", "w2_cmd", "w3_cmd", "w4_cmd", "w1", "w2", "w3", "w4",
+        ],
+    ),
+    ("wind", &["wind_x", "wind_y", "wind_z"]),
+    ("force", &["force_x", "force_y", "force_z"]),
+    ("torque", &["torque_x", "torque_y", "torque_z"]),
+];
+
+/// `telemetry.csv` as (header, rows of numbers).
+fn read_telemetry(csv: &Path) -> (Vec<String>, Vec<Vec<f64>>) {
+    let text = std::fs::read_to_string(csv).unwrap();
+    let mut lines = text.lines();
+    let header = lines.next().unwrap().split(',').map(String::from).collect();
+    let rows = lines
+        .map(|line| line.split(',').map(|cell| cell.parse().unwrap()).collect())
+        .collect();
+    (header, rows)
+}
+
+/// ZYX Euler angles (roll, pitch, yaw) of the unit quaternion `[x, y, z, w]`.
+fn euler_rpy_of_xyzw([x, y, z, w]: [f64; 4]) -> [f64; 3] {
+    [
+        (2.0 * (w * x + y * z)).atan2(1.0 - 2.0 * (x * x + y * y)),
+        (2.0 * (w * y - z * x)).clamp(-1.0, 1.0).asin(),
+        (2.0 * (w * z + x * y)).atan2(1.0 - 2.0 * (y * y + z * z)),
+    ]
+}
+
+/// Every value of the recording, read back by Rerun's own reader
+/// (`rerun/rrd_values.py`, rerun-sdk's `RrdReader`), equals `csv` rounded
+/// to f32 (the recording's type), tick by tick, for every scalar series
+/// and the vehicle's position; its attitude quaternion gives the CSV's
+/// Euler angles to f32 precision. Each tick of the CSV is there once.
+fn assert_values_match_telemetry(rrd: &Path, csv: &Path) {
+    let script = Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/rerun/rrd_values.py");
+    let output = Command::new(venv_python())
+        .arg(&script)
+        .arg(rrd)
+        .output()
+        .expect("run rrd_values.py");
+    assert!(
+        output.status.success(),
+        "rrd_values.py {}: {}",
+        rrd.display(),
+        String::from_utf8_lossy(&output.stderr)
+    );
+    let values: serde_json::Value = serde_json::from_slice(&output.stdout).unwrap();
+    let (header, rows) = read_telemetry(csv);
+    let column = |name: &str| {
+        header
+            .iter()
+            .position(|column| column == name)
+            .unwrap_or_else(|| panic!("no column {name} in {}", csv.display()))
+    };
+    // As f32, the recording's type: serde_json's float parsing may miss the
+    // f64 the reader printed by an ulp, which the f32 rounding absorbs.
+    let recorded = |table: &serde_json::Value, tick: usize, what: &str| -> Vec<f32> {
+        table[tick.to_string()]
+            .as_array()
+            .unwrap_or_else(|| panic!("{what}: tick {tick} not in the recording"))
+            .iter()
+            .map(|value| value.as_f64().unwrap() as f32)
+            .collect()
+    };
+    let tick_column = column("tick");
+    let names: Vec<&str> = series(false).map(|(name, _)| *name).collect();
+    let mapped: Vec<&str> = SERIES_COLUMNS.iter().map(|(name, _)| *name).collect();
+    assert_eq!(names, mapped, "a series without its telemetry columns here");
+    for (name, columns) in SERIES_COLUMNS {
+        let component = series_component(name);
+        let table = &values["series"][&component];
+        assert_eq!(
+            table.as_object().map(|ticks| ticks.len()),
+            Some(rows.len()),
+            "{component}: rows"
+        );
+        let indices: Vec<usize> = columns.iter().map(|name| column(name)).collect();
+        for row in &rows {
+            let tick = row[tick_column] as usize;
+            let got = recorded(table, tick, &component);
+            let want: Vec<f32> = indices.iter().map(|&index| row[index] as f32).collect();
+            assert_eq!(got, want, "{component} at tick {tick} ({columns:?})");
+        }
+    }
+    let translation = &values["vehicle"]["translation"];
+    let quaternion = &values["vehicle"]["quaternion"];
+    let position = [column("x"), column("y"), column("z")];
+    let attitude = [column("roll"), column("pitch"), column("yaw")];
+    for row in &rows {
+        let tick = row[tick_column] as usize;
+        let want: Vec<f32> = position.iter().map(|&index| row[index] as f32).collect();
+        assert_eq!(
+            recorded(translation, tick, "translation"),
+            want,
+            "vehicle at tick {tick}"
+        );
+        let xyzw: [f32; 4] = recorded(quaternion, tick, "quaternion").try_into().unwrap();
+        for (axis, angle) in euler_rpy_of_xyzw(xyzw.map(f64::from)).iter().enumerate() {
+            // f32 components: about 6e-8 each; the angles well within 1e-6
+            // away from pitch ±90° (gimbal lock), which these runs never near.
+            let error = (angle - row[attitude[axis]] + std::f64::consts::PI)
+                .rem_euclid(std::f64::consts::TAU)
+                - std::f64::consts::PI;
+            assert!(
+                error.abs() < 1e-6,
+                "attitude axis {axis} at tick {tick}: {angle} vs {}",
+                row[attitude[axis]]
+            );
+        }
+    }
+    assert_eq!(
+        translation.as_object().map(|ticks| ticks.len()),
+        Some(rows.len())
+    );
+}
+
 #[test]
 fn issue_5_rig_sim_recording_has_every_series_and_every_tick() {
     let dir = scratch_dir("rerun-sim");
     let rrd = record_sim("ship-deck", "2.5", &dir);
     let rows = rows_per_entity(&rrd);
     assert_complete(&rows, "", 2500, false);
+    assert_values_match_telemetry(&rrd, &dir.join("telemetry.csv"));
     // The ship deck moves: one pose per tick.
     assert_eq!(
         rows_of(&rows, "/world/deck", "Transform3D:translation"),
@@ -306,6 +437,8 @@ fn issue_5_rig_run_lockstep_records_every_tick_like_rig_sim() {
     let (_, rrd, timing) = record_run("rerun_lockstep", "lockstep", "3");
     let rows = rows_per_entity(&rrd);
     assert_complete(&rows, "", 3000, true);
+    let dir = rrd.parent().unwrap();
+    assert_values_match_telemetry(&rrd, &dir.join("run/telemetry.csv"));
     assert_blueprint(&rrd);
     assert_eq!(timing["rerun"]["ticks_sent"], 3000, "{timing}");
     assert_eq!(timing["rerun"]["dropped_ticks"], 0, "{timing}");
@@ -338,6 +471,7 @@ fn issue_5_rig_run_lockstep_records_every_tick_like_rig_sim() {
 
 #[test]
 fn issue_5_rig_run_realtime_accounts_for_every_tick() {
+    let _serial = serial();
     // Realtime: the recorder never waits, so ticks may be dropped; each one
     // is either in the recording or counted.
     let (output, rrd, timing) = record_run("rerun_realtime", "realtime", "2");
@@ -345,6 +479,15 @@ fn issue_5_rig_run_realtime_accounts_for_every_tick() {
     let dropped = timing["rerun"]["dropped_ticks"].as_u64().unwrap();
     let recorded = 2000 - timing["recorder_dropped_ticks"].as_u64().unwrap();
     assert_eq!(sent + dropped, recorded, "{timing}");
+    // The recorder drops only when Rerun falls behind, which is for a
+    // saturated machine: with this binary's other rigs and viewers held
+    // off (`serial`), at least 90 % of the ticks the launcher recorded
+    // (those in telemetry.csv; a tick a process skipped is a deadline miss,
+    // multiprocess.rs bounds those) reach the recording.
+    assert!(
+        sent * 10 >= recorded * 9,
+        "only {sent} of {recorded} recorded ticks sent: {timing}"
+    );
     let rows = rows_per_entity(&rrd);
     assert_eq!(
         rows_of(&rows, "/world/vehicle", "Transform3D:translation"),
@@ -649,6 +792,7 @@ fn stream_sim(rerun: &[&str], dir: &Path, path_prefix: Option<&Path>) -> std::pr
 
 #[test]
 fn issue_5_connect_and_save_at_once_both_get_every_tick() {
+    let _serial = serial();
     let dir = scratch_dir("rerun-connect");
     let received = dir.join("received.rrd");
     let received_arg = received.to_str().unwrap().to_string();
@@ -706,11 +850,9 @@ fn issue_5_connect_and_save_at_once_both_get_every_tick() {
 /// after the viewer has written it.
 fn spawn_late_viewer(test: &str, delay_s: u32) -> PathBuf {
     // A spawned viewer listens on Rerun's default port, and a second spawn
-    // would stream to the first one's viewer: one at a time.
-    static DEFAULT_PORT: std::sync::Mutex<()> = std::sync::Mutex::new(());
-    let _port = DEFAULT_PORT
-        .lock()
-        .unwrap_or_else(std::sync::PoisonError::into_inner);
+    // would stream to the first one's viewer: one at a time, and apart from
+    // this binary's other rigs (a viewer's start-up is heavy).
+    let _serial = serial();
     let dir = scratch_dir(test);
     let bin = dir.join("bin");
     std::fs::create_dir_all(&bin).unwrap();
@@ -831,6 +973,7 @@ fn is_saturated(pixel: [u8; 3]) -> bool {
 
 #[test]
 fn issue_5_web_viewer_opens_a_recording_in_the_blueprint_layout() {
+    let _serial = serial();
     // A ship-deck recording in the Rerun web viewer in headless Chromium
     // (scripts/viewer-screenshot.py, 1600×1000 window). The blueprint puts
     // the 3D view on the left half of the viewport and four stacked plot
