@@ -661,14 +661,8 @@ fn realtime_flies(name: &str) {
     // Status at 50 Hz per ESC, heartbeats): within the 40 % budget even
     // with worst-case bit stuffing. The log's time stamps are wall time, so
     // the load of the slowed run is scaled back to real time.
-    let text = std::fs::read_to_string(dir.join("bridge-can.log")).unwrap();
-    let frames: Vec<(f64, CanFrame)> = text
-        .lines()
-        .map(|line| {
-            let (at, _, frame) = parse_candump_line(line).unwrap();
-            (at, frame)
-        })
-        .collect();
+    let log = read_log(&dir.join("bridge-can.log"));
+    let frames: Vec<(f64, CanFrame)> = log.times_s.iter().copied().zip(log.frames).collect();
     let load = esc_bridge::busload::bus_load(&frames, 1e6).expect("frames");
     let slowdown = FLIGHT_PERIOD_US as f64 / 1000.0;
     let (exact, worst_case) = (load.exact * slowdown, load.worst_case * slowdown);
@@ -789,8 +783,7 @@ fn issue_15_vcan_rpm_command_flies_and_status_extended_reaches_the_bridge() {
     let output = run_can(&scenario, &out, &rig_id, &args);
     assert_success(&output, "rig run --can --esc-command rpm");
     // The emulated ESCs follow the set-point in closed loop, as the
-    // simulated bank does: as close as the RawCommand flights come (they
-    // measured 0.2 mm).
+    // simulated bank does: within the RawCommand flights' 2 cm.
     assert_flies_as_in_process(&out, &dir.join("sim"), "rpm", 0.02);
     let logged = read_log(&log);
     let sent = census(&logged.sent_by(BRIDGE_NODE_ID));
