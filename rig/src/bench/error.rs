@@ -40,6 +40,9 @@ pub enum BenchError {
         /// Ticks the run had.
         expected: u64,
     },
+    /// A CPU-bound job of the contention measurement could not start.
+    #[error("cannot start a CPU-bound job for the contention measurement: {0}")]
+    BusyJob(#[source] io::Error),
     /// The `chain-bench` binary could not be started.
     #[error("cannot start {}: {source}", binary.display())]
     ChainStart {

@@ -5,7 +5,8 @@
 //! 1. `lockstep`: the in-process loop, then the four-process rig over
 //!    iceoryx2 in lockstep (recorder on, no CSV);
 //! 2. `rerun_cost`: what recording to Rerun costs the lockstep rig, and
-//!    the recording's own CPU per tick;
+//!    the recording's own CPU per tick; `contention`: the lockstep rig
+//!    again with CPU-bound jobs beside it;
 //! 3. [`chain`]: the bare tick chain over iceoryx2 and over UDP loopback,
 //!    four `chain-bench` processes per transport;
 //! 4. `soak`: optionally, a realtime soak after the machine's own timer
@@ -17,6 +18,7 @@
 //! `report` holds what they find: `bench.json` and its tables.
 
 pub mod chain;
+mod contention;
 mod error;
 mod lockstep;
 mod memory_soak;
@@ -30,7 +32,7 @@ use rig_scenario::Scenario;
 
 pub use error::BenchError;
 pub use memory_soak::{RSS_TOLERANCE_KIB, SoakProcess, SoakReport, memory_soak};
-pub use report::{BenchReport, RerunCost};
+pub use report::{BenchReport, Contended, RerunCost};
 
 /// What `rig bench` measures, and where its runs write.
 #[derive(Clone, Copy, Debug)]
@@ -49,6 +51,8 @@ pub struct BenchOptions<'a> {
     pub rerun_reps: usize,
     /// Ticks per run of the recording's cost.
     pub rerun_ticks: u64,
+    /// CPU-bound jobs beside the lockstep run under contention (0: skip).
+    pub contention_jobs: usize,
     /// Output folder: `bench.json` and the runs' files.
     pub out: &'a Path,
 }
@@ -88,6 +92,30 @@ pub fn bench(options: &BenchOptions<'_>) -> Result<BenchReport, BenchError> {
     // 2b, 2c. The cost of recording to Rerun.
     let rerun_cost = rerun_cost::measure(options, &scenario, &scenario_arg, id)?;
 
+    // 2d. The same lockstep run with CPU-bound jobs beside it.
+    let contended = match options.contention_jobs {
+        0 => None,
+        jobs => {
+            let timing = contention::lockstep_under_contention(
+                &scenario_arg,
+                id,
+                spin_us,
+                ticks,
+                jobs,
+                out,
+            )?;
+            eprintln!(
+                "four-process rig (iceoryx2, lockstep) beside {jobs} CPU-bound jobs: {:.0} ticks/s",
+                timing.ticks_per_s
+            );
+            Some(Contended {
+                jobs,
+                ticks_per_s: timing.ticks_per_s,
+                vs_idle: timing.ticks_per_s / four_process,
+            })
+        }
+    };
+
     // 3. The bare tick chain over iceoryx2 and over UDP loopback.
     let chain_iceoryx2 = chain::chain("iceoryx2", id, ticks, spin_us)?;
     eprintln!("tick chain over iceoryx2: {chain_iceoryx2:.0} ticks/s");
@@ -107,6 +135,7 @@ pub fn bench(options: &BenchOptions<'_>) -> Result<BenchReport, BenchError> {
         chain_udp_ticks_per_s: chain_udp,
         iceoryx2_vs_udp: chain_iceoryx2 / chain_udp,
         rerun_cost,
+        contended,
         timer_baseline,
         realtime,
     })

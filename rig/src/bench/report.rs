@@ -31,10 +31,23 @@ pub struct BenchReport {
     pub iceoryx2_vs_udp: f64,
     /// The cost of recording to Rerun (`--rerun-reps` > 0).
     pub rerun_cost: Option<RerunCost>,
+    /// The lockstep rig beside CPU-bound jobs (`--contention-jobs` > 0).
+    pub contended: Option<Contended>,
     /// An empty loop paced like the plant, for as long as the soak.
     pub timer_baseline: Option<TimerBaseline>,
     /// The realtime soak's timing (`--realtime-s` > 0).
     pub realtime: Option<RunTiming>,
+}
+
+/// The lockstep rig beside CPU-bound jobs.
+#[derive(Serialize)]
+pub struct Contended {
+    /// CPU-bound jobs beside the run.
+    pub jobs: usize,
+    /// The four-process rig's lockstep throughput beside them.
+    pub ticks_per_s: f64,
+    /// That over the idle run's (`four_process_iceoryx2_ticks_per_s`).
+    pub vs_idle: f64,
 }
 
 /// Lockstep throughput without and with `--rerun save`, medians.
@@ -89,6 +102,15 @@ impl BenchReport {
             "\nfour-process / in-process: {:.3}; iceoryx2 / UDP (chain): {:.2}",
             self.four_process_vs_in_process, self.iceoryx2_vs_udp
         );
+        if let Some(contended) = &self.contended {
+            println!(
+                "\nlockstep beside {} CPU-bound jobs: {:.0} ticks/s, {:.1}× real time, {:.2} of idle",
+                contended.jobs,
+                contended.ticks_per_s,
+                contended.ticks_per_s / 1000.0,
+                contended.vs_idle
+            );
+        }
         if let Some(cost) = &self.rerun_cost {
             println!(
                 "\nRerun recording (lockstep, {} pairs of {}-tick runs): median {:.0} ticks/s without, {:.0} with --rerun save ({:.1} % less); cost {:.1} % (median of the pairs; lowest {:.1} %, highest {:.1} %)",

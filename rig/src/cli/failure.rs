@@ -76,7 +76,7 @@ impl Failure {
 
     /// `rig bench`: the scenario is input; the recordings, `bench.json` and
     /// starting `chain-bench` are output; a measurement that failed or gave
-    /// no figure is a failed run.
+    /// no figure, or whose CPU-bound jobs could not start, is a failed run.
     pub fn bench(error: BenchError) -> Self {
         let code = match error {
             BenchError::Scenario(_) | BenchError::Invalid(_) => INPUT,
@@ -91,6 +91,7 @@ impl Failure {
             | BenchError::ChainRole { .. }
             | BenchError::ChainReport { .. }
             | BenchError::ChainNoRate { .. }
+            | BenchError::BusyJob(_)
             | BenchError::TimerPanicked
             | BenchError::TimerBaseline(_)
             | BenchError::SoakTooShort { .. }

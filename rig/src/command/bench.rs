@@ -37,6 +37,10 @@ pub struct BenchArgs {
     /// since the cost shows in the steady state of batches going out.
     #[arg(long, default_value_t = 100_000)]
     rerun_ticks: u64,
+    /// CPU-bound jobs (spinning threads) beside a second lockstep run, as
+    /// a build beside CI's tests (0: skip).
+    #[arg(long, default_value_t = 2)]
+    contention_jobs: usize,
     /// Instead of the measurements: a memory soak, one lockstep run of this
     /// many ticks (at least 20000, at most 86400000) with every process's
     /// RSS sampled; fails (exit 4) when one spreads by more than 1 MiB
@@ -64,6 +68,7 @@ pub fn execute(args: BenchArgs) -> Result<(), Failure> {
         sched_fifo: args.sched_fifo,
         rerun_reps: args.rerun_reps,
         rerun_ticks: args.rerun_ticks,
+        contention_jobs: args.contention_jobs,
         out: &args.out,
     };
     let report = bench(&options).map_err(Failure::bench)?;
