@@ -1,7 +1,7 @@
 //! Every way out of a run with CAN ESCs ends in the stop sequence: zero
 //! throttle for at least 300 ms, then ArmingStatus DISARMED and
 //! SafetyState SAFETY_ON. Checked in the bridge's own `--can-log` (which
-//! loses nothing) and in `candump -L` (an independent observer, which in
+//! holds every frame it sent) and in `candump -L` (an independent observer, which in
 //! the emulated VM loses a few percent of the frames, so only what
 //! survives is asserted), for the run's end, Ctrl-C, SIGTERM, the launcher
 //! killed, the controller falling silent and an ESC going offline.
