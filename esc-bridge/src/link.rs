@@ -211,12 +211,13 @@ impl<W: Write> CanLog<W> {
     }
 
     /// Marks `dropped` frames lost just before the next frame logged,
-    /// `total` since the socket opened (candump's `-d` line).
+    /// `total` since the socket opened (candump's `-d` line, which
+    /// [`parse_drop_line`] reads).
     pub fn record_drops(&mut self, dropped: u64, total: u64) -> std::io::Result<()> {
         let plural = if dropped == 1 { "" } else { "s" };
         writeln!(
             self.out,
-            "DROPCOUNT: dropped {dropped} CAN frame{plural} on '{}' socket (total drops {total})",
+            "{DROP_LINE_PREFIX}{dropped} CAN frame{plural} on '{}' socket (total drops {total})",
             self.interface
         )
     }
@@ -225,6 +226,21 @@ impl<W: Write> CanLog<W> {
     pub fn flush(&mut self) -> std::io::Result<()> {
         self.out.flush()
     }
+}
+
+/// How a `candump -d` drop line (and [`CanLog::record_drops`]'s) begins.
+const DROP_LINE_PREFIX: &str = "DROPCOUNT: dropped ";
+
+/// The frames a `candump -L` log's drop line says were lost (`DROPCOUNT:
+/// dropped N CAN frames on …`): `None` for any other line, `Some(None)` for
+/// a drop line without a count.
+pub fn parse_drop_line(line: &str) -> Option<Option<u64>> {
+    let rest = line.strip_prefix(DROP_LINE_PREFIX)?;
+    Some(
+        rest.split_whitespace()
+            .next()
+            .and_then(|count| count.parse().ok()),
+    )
 }
 
 /// A bus that also logs every frame through a [`CanLog`]. The clock is
@@ -410,5 +426,12 @@ mod tests {
                 frame_line,
             ]
         );
+        let drops: Vec<Option<Option<u64>>> =
+            lines.iter().map(|line| parse_drop_line(line)).collect();
+        assert_eq!(
+            drops,
+            [None, Some(Some(3)), None, None, Some(Some(1)), None]
+        );
+        assert_eq!(parse_drop_line("DROPCOUNT: dropped many"), Some(None));
     }
 }

@@ -251,12 +251,9 @@ fn read_log(path: &Path) -> Log {
     for line in std::io::BufReader::new(file).lines() {
         let line = line.unwrap();
         // "DROPCOUNT: dropped 1 CAN frame on 'vcan0' socket (total drops 1)"
-        if let Some(rest) = line.strip_prefix("DROPCOUNT: dropped ") {
-            let count: u64 = rest
-                .split_whitespace()
-                .next()
-                .and_then(|count| count.parse().ok())
-                .unwrap_or_else(|| panic!("{}: bad drop line {line:?}", path.display()));
+        if let Some(count) = esc_bridge::link::parse_drop_line(&line) {
+            let count =
+                count.unwrap_or_else(|| panic!("{}: bad drop line {line:?}", path.display()));
             pending_drops += count;
             continue;
         }

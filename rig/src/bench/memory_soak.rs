@@ -108,10 +108,7 @@ impl SoakReport {
 
     /// Writes `soak.json` into `out`; returns its path.
     pub fn write(&self, out: &Path) -> Result<std::path::PathBuf, BenchError> {
-        std::fs::create_dir_all(out)?;
-        let path = out.join("soak.json");
-        std::fs::write(&path, serde_json::to_string_pretty(self)?)?;
-        Ok(path)
+        super::report::write_json(self, out, "soak.json")
     }
 }
 

@@ -163,10 +163,19 @@ impl BenchReport {
     /// Writes `bench.json` into `out` (created if missing) and returns its
     /// path.
     pub fn write(&self, out: &Path) -> Result<PathBuf, BenchError> {
-        std::fs::create_dir_all(out)?;
-        let path = out.join("bench.json");
-        let json = serde_json::to_string_pretty(self)?;
-        std::fs::write(&path, json)?;
-        Ok(path)
+        write_json(self, out, "bench.json")
     }
+}
+
+/// Writes `report` as pretty JSON to `out/name` (`out` created if
+/// missing) and returns its path.
+pub(super) fn write_json(
+    report: &impl Serialize,
+    out: &Path,
+    name: &str,
+) -> Result<PathBuf, BenchError> {
+    std::fs::create_dir_all(out)?;
+    let path = out.join(name);
+    std::fs::write(&path, serde_json::to_string_pretty(report)?)?;
+    Ok(path)
 }

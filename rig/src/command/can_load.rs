@@ -8,6 +8,7 @@ use std::path::PathBuf;
 use anyhow::Context as _;
 use esc_bridge::busload::{bus_load, frame_bits};
 use esc_bridge::dronecan::{CanId, data_type_name, parse_candump_line};
+use esc_bridge::link::parse_drop_line;
 
 use crate::cli::Failure;
 
@@ -44,11 +45,8 @@ pub fn execute(args: CanLoadArgs) -> Result<(), Failure> {
         }
         // `candump -d` and the bridge's --can-log mark frames the logger
         // lost on a full receive queue: "DROPCOUNT: dropped N CAN frame…".
-        if let Some(rest) = line.strip_prefix("DROPCOUNT: dropped ") {
-            let count = rest
-                .split_whitespace()
-                .next()
-                .and_then(|count| count.parse::<u64>().ok())
+        if let Some(count) = parse_drop_line(line) {
+            let count = count
                 .with_context(|| {
                     format!(
                         "{}:{}: {line:?}: a DROPCOUNT line must give its count",

@@ -9,7 +9,7 @@ use std::path::{Path, PathBuf};
 use std::process::{Child, ChildStdin, ChildStdout, Command, Output, Stdio};
 use std::time::{Duration, Instant};
 
-use rig_tests::{rig_binary, scenario_path, scratch_dir};
+use rig_tests::{rig_binary, scenario_path, scratch_dir, venv_python};
 use serde_json::Value;
 
 use crate::{interface, require_bus, serial};
@@ -39,12 +39,6 @@ impl Drop for Reaped {
             let _ = child.wait();
         }
     }
-}
-
-fn python() -> PathBuf {
-    std::env::var_os("QUADRIG_PYTHON")
-        .map(PathBuf::from)
-        .unwrap_or_else(|| PathBuf::from("/var/tmp/quadrig-venv/bin/python"))
 }
 
 fn peers_script() -> PathBuf {
@@ -82,14 +76,14 @@ pub(crate) struct Peer {
 impl Peer {
     pub(crate) fn start(dir: &Path, name: &str, args: &[&str]) -> Self {
         let log = dir.join(format!("{name}.log"));
-        let mut child = Command::new(python())
+        let mut child = Command::new(venv_python())
             .arg(peers_script())
             .args(args)
             .stdin(Stdio::piped())
             .stdout(Stdio::piped())
             .stderr(Stdio::from(std::fs::File::create(&log).unwrap()))
             .spawn()
-            .unwrap_or_else(|error| panic!("cannot run {}: {error}", python().display()));
+            .unwrap_or_else(|error| panic!("cannot run {}: {error}", venv_python().display()));
         wait_for_line(&log, "ready", &mut child, Duration::from_secs(180));
         let stdin = child.stdin.take();
         let stdout = BufReader::new(child.stdout.take().unwrap());
