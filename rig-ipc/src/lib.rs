@@ -19,4 +19,5 @@ pub mod process;
 pub mod realtime;
 pub mod shell;
 pub mod signals;
+pub mod spin_gate;
 pub mod tick_timing;

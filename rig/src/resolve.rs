@@ -98,7 +98,15 @@ pub struct RunArgs {
     /// Realtime: pin the plant (the clock master) to this CPU; refused → warning.
     #[arg(long)]
     pub cpu: Option<usize>,
-    /// Timer slack to request, ns (Linux default 50000).
+    /// Pin all four rig processes to this CPU, in either mode; refused →
+    /// warning. For lockstep beside other load (a build): the hand-overs
+    /// stay on one core and the scheduler moves the load to the others. In
+    /// realtime it puts the whole tick chain on one core.
+    #[arg(long, conflicts_with = "cpu")]
+    pub rig_cpu: Option<usize>,
+    /// Timer slack to request, ns (0: the OS's default, 50000 on Linux).
+    /// Default: 1 in realtime, so the sleeps before each release wake on
+    /// time; the OS's default in lockstep, which never sleeps on a timer.
     #[arg(long)]
     pub timer_slack_ns: Option<u64>,
     /// Realtime overrun policy: stop the run after this many deadline misses
@@ -277,14 +285,17 @@ pub struct ResolvedRun {
     pub scenario: Scenario,
     /// Mode, pacing, timeouts and the configuration hash.
     pub plan: RunPlan,
+    /// Whether `plan.cpu` is every process's (`--rig-cpu`) or the plant's
+    /// alone (`--cpu`).
+    pub cpu_for_all: bool,
 }
 
 impl ResolvedRun {
-    /// The plan of `role`: `--cpu` goes to the plant only (pinning all four
-    /// processes to one CPU would make them starve each other).
+    /// The plan of `role`: `--cpu` goes to the plant only, `--rig-cpu` to
+    /// all four.
     pub fn plan_for(&self, role: rig_msgs::ProcessRole) -> RunPlan {
         let mut plan = self.plan.clone();
-        if role != rig_msgs::ProcessRole::Plant {
+        if role != rig_msgs::ProcessRole::Plant && !self.cpu_for_all {
             plan.cpu = None;
         }
         plan
@@ -372,6 +383,7 @@ impl RunArgs {
             config_hash(format!("{canonical}\nmode = {}\n{period}", mode.name()).as_bytes());
         Ok(ResolvedRun {
             scenario,
+            cpu_for_all: self.rig_cpu.is_some(),
             plan: RunPlan {
                 rig_id: self.rig_id.clone(),
                 mode,
@@ -384,8 +396,11 @@ impl RunArgs {
                 spin_us: self.spin_us,
                 sched_fifo_priority: self.sched_fifo,
                 lock_memory: self.lock_memory,
-                cpu: self.cpu,
-                timer_slack_ns: self.timer_slack_ns,
+                cpu: self.rig_cpu.or(self.cpu),
+                timer_slack_ns: self.timer_slack_ns.or(match mode {
+                    RunMode::Realtime => Some(rig_ipc::realtime::REALTIME_TIMER_SLACK_NS),
+                    RunMode::Lockstep => None,
+                }),
                 halt_after_misses: self.halt_after_misses,
                 grace_ticks: self.grace_ticks,
             },
@@ -446,6 +461,26 @@ mod tests {
     }
 
     #[test]
+    fn realtime_asks_for_the_finest_timer_slack_unless_told_and_lockstep_for_none() {
+        let scenario = concat!(env!("CARGO_MANIFEST_DIR"), "/../scenarios/ship-deck.toml");
+        let slack = |extra: &[&str]| {
+            Cli::parse_from(["rig", scenario].iter().chain(extra))
+                .run
+                .resolve()
+                .unwrap()
+                .plan
+                .timer_slack_ns
+        };
+        assert_eq!(slack(&["--mode", "realtime"]), Some(1));
+        assert_eq!(slack(&[]), None);
+        assert_eq!(
+            slack(&["--mode", "realtime", "--timer-slack-ns", "0"]),
+            Some(0)
+        );
+        assert_eq!(slack(&["--timer-slack-ns", "2000"]), Some(2000));
+    }
+
+    #[test]
     fn each_process_reads_back_exactly_what_the_launcher_resolved() {
         use rig_ipc::handover::Handover;
         use rig_msgs::ProcessRole;
@@ -470,6 +505,16 @@ mod tests {
         assert_eq!(run.plan.period_ns, 2_500_000);
         assert_eq!(run.plan_for(ProcessRole::Plant).cpu, Some(1));
         assert_eq!(run.plan_for(ProcessRole::Controller).cpu, None);
+        let every = |extra: &[&str]| {
+            let run = Cli::parse_from(["rig", scenario].iter().chain(extra))
+                .run
+                .resolve()
+                .unwrap();
+            ProcessRole::PROCESSES.map(|role| run.plan_for(role).cpu)
+        };
+        assert_eq!(every(&["--rig-cpu", "1"]), [Some(1); 4]);
+        assert_eq!(every(&[]), [None; 4]);
+        assert!(Cli::try_parse_from(["rig", scenario, "--cpu", "0", "--rig-cpu", "1"]).is_err());
         fn round_trip<C>(run: &ResolvedRun, role: ProcessRole, process: C)
         where
             C: serde::Serialize + serde::de::DeserializeOwned + PartialEq + std::fmt::Debug,

@@ -6,7 +6,9 @@
 //! blocking or yielding (the worst neighbour for processes that wait for
 //! each other on a few cores): the scheduler shares the cores between
 //! them and the rig's processes, and what the rig's waits do under that
-//! sharing is what is measured.
+//! sharing is what is measured, once as the rig starts by default and once
+//! with its four processes pinned to one CPU (`--rig-cpu`), idle and beside
+//! the jobs.
 
 use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
@@ -14,7 +16,7 @@ use std::thread::JoinHandle;
 
 use super::BenchError;
 use super::lockstep::{launch_measured, rig_argv};
-use crate::launch::RunTiming;
+use super::report::Contended;
 
 /// CPU-bound jobs running until dropped.
 struct BusyJobs {
@@ -62,26 +64,61 @@ impl Drop for BusyJobs {
     }
 }
 
-/// The lockstep rig's timing for `ticks` with `jobs` CPU-bound jobs beside
-/// it (the same run as the idle one: recorder on, no CSV).
-pub(super) fn lockstep_under_contention(
+/// The lockstep rig beside `jobs` CPU-bound jobs, as it starts by default
+/// and pinned with `--rig-cpu` (idle and beside them); `idle_ticks_per_s`
+/// is the default idle run's.
+pub(super) fn contended(
     scenario_arg: &str,
     id: u16,
     spin_us: u64,
     ticks: u64,
     jobs: usize,
+    idle_ticks_per_s: f64,
     out: &std::path::Path,
-) -> Result<RunTiming, BenchError> {
-    let duration_s = ticks as f64 / 1000.0;
-    let busy = BusyJobs::start(jobs)?;
-    let timing = launch_measured(
-        rig_argv(scenario_arg, id, spin_us, duration_s, &[]),
-        &out.join("lockstep-contended"),
-        false,
-        None,
-    );
-    drop(busy);
-    timing
+) -> Result<Contended, BenchError> {
+    let run = |name: &str, jobs: usize, extra: &[String]| {
+        let busy = BusyJobs::start(jobs)?;
+        let timing = launch_measured(
+            rig_argv(scenario_arg, id, spin_us, ticks as f64 / 1000.0, extra),
+            &out.join(name),
+            false,
+            None,
+        );
+        drop(busy);
+        let rate = timing?.ticks_per_s;
+        eprintln!("four-process rig (iceoryx2, lockstep), {name}: {rate:.0} ticks/s");
+        Ok::<_, BenchError>(rate)
+    };
+    let ticks_per_s = run("lockstep-contended", jobs, &[])?;
+    let rig_cpu = last_allowed_cpu()?;
+    let pinned = ["--rig-cpu".to_string(), rig_cpu.to_string()];
+    let pinned_idle_ticks_per_s = run("lockstep-pinned", 0, &pinned)?;
+    let pinned_ticks_per_s = run("lockstep-pinned-contended", jobs, &pinned)?;
+    Ok(Contended {
+        jobs,
+        ticks_per_s,
+        vs_idle: ticks_per_s / idle_ticks_per_s,
+        rig_cpu,
+        pinned_idle_ticks_per_s,
+        pinned_ticks_per_s,
+    })
+}
+
+/// The highest CPU this process may run on: the one `--rig-cpu` takes
+/// (CPU 0 tends to serve more interrupts).
+fn last_allowed_cpu() -> Result<usize, BenchError> {
+    // SAFETY: a zeroed cpu_set_t is a valid empty set.
+    let mut set: libc::cpu_set_t = unsafe { std::mem::zeroed() };
+    // SAFETY: sched_getaffinity writes at most the size it is given.
+    let rc = unsafe { libc::sched_getaffinity(0, size_of::<libc::cpu_set_t>(), &raw mut set) };
+    if rc != 0 {
+        return Err(BenchError::Affinity(std::io::Error::last_os_error()));
+    }
+    (0..libc::CPU_SETSIZE as usize)
+        .rev()
+        // SAFETY: `cpu` is below CPU_SETSIZE, within the set.
+        .find(|&cpu| unsafe { libc::CPU_ISSET(cpu, &set) })
+        .ok_or_else(|| BenchError::Affinity(std::io::Error::other("no CPU allowed")))
 }
 
 #[cfg(test)]
@@ -101,5 +138,22 @@ mod tests {
             std::thread::sleep(std::time::Duration::from_millis(1));
         }
         drop(jobs);
+    }
+
+    #[test]
+    fn the_rig_cpu_is_one_a_process_can_be_pinned_to() {
+        let cpu = last_allowed_cpu().expect("affinity");
+        let warnings = std::thread::spawn(move || {
+            rig_ipc::realtime::apply(&rig_ipc::realtime::RealtimeOptions {
+                cpu: Some(cpu),
+                ..Default::default()
+            })
+            .iter()
+            .map(ToString::to_string)
+            .collect::<Vec<_>>()
+        })
+        .join()
+        .expect("thread");
+        assert!(warnings.is_empty(), "cpu {cpu}: {warnings:?}");
     }
 }

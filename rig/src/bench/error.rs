@@ -43,6 +43,10 @@ pub enum BenchError {
     /// A CPU-bound job of the contention measurement could not start.
     #[error("cannot start a CPU-bound job for the contention measurement: {0}")]
     BusyJob(#[source] io::Error),
+    /// The CPUs this process may run on could not be read (for
+    /// `--rig-cpu` in the contention measurement).
+    #[error("cannot read this process's CPU affinity: {0}")]
+    Affinity(#[source] io::Error),
     /// The `chain-bench` binary could not be started.
     #[error("cannot start {}: {source}", binary.display())]
     ChainStart {

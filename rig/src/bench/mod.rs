@@ -32,7 +32,7 @@ use rig_scenario::Scenario;
 
 pub use error::BenchError;
 pub use memory_soak::{RSS_TOLERANCE_KIB, SoakProcess, SoakReport, memory_soak};
-pub use report::{BenchReport, Contended, RerunCost};
+pub use report::{BenchReport, Contended, RealtimeMargin, RerunCost};
 
 /// What `rig bench` measures, and where its runs write.
 #[derive(Clone, Copy, Debug)]
@@ -95,25 +95,15 @@ pub fn bench(options: &BenchOptions<'_>) -> Result<BenchReport, BenchError> {
     // 2d. The same lockstep run with CPU-bound jobs beside it.
     let contended = match options.contention_jobs {
         0 => None,
-        jobs => {
-            let timing = contention::lockstep_under_contention(
-                &scenario_arg,
-                id,
-                spin_us,
-                ticks,
-                jobs,
-                out,
-            )?;
-            eprintln!(
-                "four-process rig (iceoryx2, lockstep) beside {jobs} CPU-bound jobs: {:.0} ticks/s",
-                timing.ticks_per_s
-            );
-            Some(Contended {
-                jobs,
-                ticks_per_s: timing.ticks_per_s,
-                vs_idle: timing.ticks_per_s / four_process,
-            })
-        }
+        jobs => Some(contention::contended(
+            &scenario_arg,
+            id,
+            spin_us,
+            ticks,
+            jobs,
+            four_process,
+            out,
+        )?),
     };
 
     // 3. The bare tick chain over iceoryx2 and over UDP loopback.
@@ -136,6 +126,17 @@ pub fn bench(options: &BenchOptions<'_>) -> Result<BenchReport, BenchError> {
         iceoryx2_vs_udp: chain_iceoryx2 / chain_udp,
         rerun_cost,
         contended,
+        realtime_margin: timer_baseline.as_ref().zip(realtime.as_ref()).and_then(
+            |(floor, realtime)| {
+                RealtimeMargin::of(
+                    floor.misses,
+                    realtime
+                        .processes
+                        .iter()
+                        .map(|process| (process.process, process.misses)),
+                )
+            },
+        ),
         timer_baseline,
         realtime,
     })

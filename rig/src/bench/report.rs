@@ -37,6 +37,46 @@ pub struct BenchReport {
     pub timer_baseline: Option<TimerBaseline>,
     /// The realtime soak's timing (`--realtime-s` > 0).
     pub realtime: Option<RunTiming>,
+    /// The soak's misses against the floor's (`--realtime-s` > 0).
+    pub realtime_margin: Option<RealtimeMargin>,
+}
+
+/// The realtime soak's misses against the machine's floor: a tick needs all
+/// four processes in time, so the worst of them is the rig's figure.
+#[derive(Debug, PartialEq, Serialize)]
+pub struct RealtimeMargin {
+    /// The process that missed most deadlines (after its grace window).
+    pub worst_process: &'static str,
+    /// Its misses.
+    pub worst_process_misses: u64,
+    /// The empty paced loop's misses over as many ticks.
+    pub floor_misses: u64,
+    /// `worst_process_misses / floor_misses`; absent when the floor
+    /// missed none.
+    pub ratio_to_floor: Option<f64>,
+}
+
+impl RealtimeMargin {
+    /// The margin of the processes' `(name, misses)` over the floor's
+    /// misses; `None` without processes.
+    pub fn of(
+        floor_misses: u64,
+        processes: impl IntoIterator<Item = (&'static str, u64)>,
+    ) -> Option<Self> {
+        // The first of equals: the plant before its consumers, as launched.
+        let (worst_process, worst_process_misses) = processes.into_iter().reduce(
+            |worst, process| {
+                if process.1 > worst.1 { process } else { worst }
+            },
+        )?;
+        Some(Self {
+            worst_process,
+            worst_process_misses,
+            floor_misses,
+            ratio_to_floor: (floor_misses > 0)
+                .then(|| worst_process_misses as f64 / floor_misses as f64),
+        })
+    }
 }
 
 /// The lockstep rig beside CPU-bound jobs.
@@ -48,6 +88,12 @@ pub struct Contended {
     pub ticks_per_s: f64,
     /// That over the idle run's (`four_process_iceoryx2_ticks_per_s`).
     pub vs_idle: f64,
+    /// The CPU the pinned runs put the four processes on (`--rig-cpu`).
+    pub rig_cpu: usize,
+    /// Pinned, idle.
+    pub pinned_idle_ticks_per_s: f64,
+    /// Pinned, beside the jobs.
+    pub pinned_ticks_per_s: f64,
 }
 
 /// Lockstep throughput without and with `--rerun save`, medians.
@@ -110,6 +156,13 @@ impl BenchReport {
                 contended.ticks_per_s / 1000.0,
                 contended.vs_idle
             );
+            println!(
+                "with --rig-cpu {}: {:.0} ticks/s idle, {:.0} ticks/s beside the jobs ({:.1}× real time)",
+                contended.rig_cpu,
+                contended.pinned_idle_ticks_per_s,
+                contended.pinned_ticks_per_s,
+                contended.pinned_ticks_per_s / 1000.0
+            );
         }
         if let Some(cost) = &self.rerun_cost {
             println!(
@@ -158,6 +211,16 @@ impl BenchReport {
                 );
             }
         }
+        if let Some(margin) = &self.realtime_margin {
+            let ratio = margin.ratio_to_floor.map_or_else(
+                || "the floor missed none".to_string(),
+                |ratio| format!("{ratio:.1}× the floor"),
+            );
+            println!(
+                "\nrig / floor: {} missed {} deadlines, the floor {}: {ratio}",
+                margin.worst_process, margin.worst_process_misses, margin.floor_misses
+            );
+        }
     }
 
     /// Writes `bench.json` into `out` (created if missing) and returns its
@@ -178,4 +241,30 @@ pub(super) fn write_json(
     let path = out.join(name);
     std::fs::write(&path, serde_json::to_string_pretty(report)?)?;
     Ok(path)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_margin_is_the_worst_process_over_the_floor() {
+        let processes = [
+            ("plant-proc", 27),
+            ("disturbance-proc", 6),
+            ("esc-bridge", 27),
+        ];
+        assert_eq!(
+            RealtimeMargin::of(9, processes),
+            Some(RealtimeMargin {
+                worst_process: "plant-proc",
+                worst_process_misses: 27,
+                floor_misses: 9,
+                ratio_to_floor: Some(3.0),
+            })
+        );
+        let none_missed = RealtimeMargin::of(0, processes).expect("processes");
+        assert_eq!(none_missed.ratio_to_floor, None);
+        assert_eq!(RealtimeMargin::of(3, []), None);
+    }
 }

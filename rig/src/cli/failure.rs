@@ -76,7 +76,8 @@ impl Failure {
 
     /// `rig bench`: the scenario is input; the recordings, `bench.json` and
     /// starting `chain-bench` are output; a measurement that failed or gave
-    /// no figure, or whose CPU-bound jobs could not start, is a failed run.
+    /// no figure, or whose CPU-bound jobs or pinning could not start, is a
+    /// failed run.
     pub fn bench(error: BenchError) -> Self {
         let code = match error {
             BenchError::Scenario(_) | BenchError::Invalid(_) => INPUT,
@@ -92,6 +93,7 @@ impl Failure {
             | BenchError::ChainReport { .. }
             | BenchError::ChainNoRate { .. }
             | BenchError::BusyJob(_)
+            | BenchError::Affinity(_)
             | BenchError::TimerPanicked
             | BenchError::TimerBaseline(_)
             | BenchError::SoakTooShort { .. }
