@@ -4,7 +4,10 @@
 //! holds every frame it sent) and in `candump -L` (an independent observer, which in
 //! the emulated VM loses a few percent of the frames, so only what
 //! survives is asserted), for the run's end, Ctrl-C, SIGTERM, the launcher
-//! killed, the controller falling silent and an ESC going offline.
+//! killed, the controller killed or stalled (SIGSTOP), the plant or the
+//! disturbance killed, and an ESC going offline. Where a rig process is at
+//! fault, the launcher's error line names it and its tick, and no process or
+//! file of the rig is left.
 
 use std::path::Path;
 use std::process::{Child, Command, Stdio};
@@ -12,7 +15,10 @@ use std::time::{Duration, Instant};
 
 use esc_bridge::bridge::MIN_ZERO_US;
 use esc_bridge::dronecan::{ArmingStatus, SafetyState};
-use rig_tests::{remove_rig_files, rig_binary, scenario_path, scratch_dir, unique_rig_id};
+use rig_tests::launcher::error_line;
+use rig_tests::{
+    remove_rig_files, rig_binary, rig_files_left, scenario_path, scratch_dir, unique_rig_id,
+};
 
 use crate::node_services::{Reaped, wait_for_line};
 use crate::{
@@ -140,6 +146,16 @@ pub(crate) fn assert_stop_on_bus(seen: &StopSeen, log: &Log, what: &str) {
     );
 }
 
+/// The flights' peer timeout: the VM stalls for tens of ms, so it is
+/// raised, but a killed peer or ESC is still found within seconds.
+const PEER_TIMEOUT_MS: u64 = 2000;
+
+/// What the VM may add to a detection bound. On the host a death is
+/// found within 100 ms of wall time (`tests/faults.rs`); the VM runs
+/// 16–25× slower, and here a kill was found 149–465 ms after the signal and
+/// a stall 363 ms after the peer timeout.
+const VM_DETECTION_SLACK: Duration = Duration::from_millis(1500);
+
 /// How a run is made to end.
 #[derive(Clone, Copy, Debug)]
 enum WayOut {
@@ -153,6 +169,28 @@ enum WayOut {
     ControllerSilent,
     /// `esc-sim` is killed: its ESCs go offline.
     EscOffline,
+    /// The plant is killed: the launcher sees it die.
+    PlantKilled,
+    /// The disturbance is killed: the plant's input falls silent.
+    DisturbanceKilled,
+    /// The controller is stopped (SIGSTOP) and never continued: a stall,
+    /// not a death, so only its silence tells.
+    ControllerStalled,
+}
+
+impl WayOut {
+    /// The process whose fault ends the run, as the launcher's error line
+    /// names it.
+    fn culprit(self) -> Option<&'static str> {
+        match self {
+            WayOut::ControllerSilent | WayOut::ControllerStalled => Some("controller-proc"),
+            WayOut::PlantKilled => Some("plant-proc"),
+            WayOut::DisturbanceKilled => Some("disturbance-proc"),
+            WayOut::Interrupt | WayOut::Terminate | WayOut::LauncherKilled | WayOut::EscOffline => {
+                None
+            }
+        }
+    }
 }
 
 /// The pid of `launcher`'s child running `name`.
@@ -230,11 +268,8 @@ fn way_out(way: WayOut) {
                 &period_us,
                 "--duration-s",
                 "60",
-                // As in the realtime flight test: the VM stalls for tens of
-                // ms, so the limits are raised, but a killed peer or ESC is
-                // still found within seconds.
                 "--peer-timeout-ms",
-                "2000",
+                &PEER_TIMEOUT_MS.to_string(),
                 "--esc-offline-ms",
                 "1000",
                 "--spin-us",
@@ -260,6 +295,11 @@ fn way_out(way: WayOut) {
     std::thread::sleep(Duration::from_secs(1));
     let launcher_pid = launcher.child().id();
     let bridge_pid = child_pid(launcher_pid, "esc-bridge");
+    let rig_pids: Vec<i32> = ["plant-proc", "disturbance-proc", "controller-proc"]
+        .iter()
+        .map(|name| child_pid(launcher_pid, name))
+        .collect();
+    let signalled_ns = rig_tests::launcher::monotonic_ns();
     match way {
         WayOut::Interrupt => signal(launcher_pid as i32, libc::SIGINT),
         WayOut::Terminate => signal(launcher_pid as i32, libc::SIGTERM),
@@ -268,6 +308,13 @@ fn way_out(way: WayOut) {
             signal(child_pid(launcher_pid, "controller-proc"), libc::SIGKILL)
         }
         WayOut::EscOffline => signal(child_pid(launcher_pid, "esc-sim"), libc::SIGKILL),
+        WayOut::PlantKilled => signal(child_pid(launcher_pid, "plant-proc"), libc::SIGKILL),
+        WayOut::DisturbanceKilled => {
+            signal(child_pid(launcher_pid, "disturbance-proc"), libc::SIGKILL)
+        }
+        WayOut::ControllerStalled => {
+            signal(child_pid(launcher_pid, "controller-proc"), libc::SIGSTOP)
+        }
     }
     let status = wait_exit(launcher.child(), Duration::from_secs(30));
     // The bridge outlives a killed launcher by its stop sequence, no more.
@@ -278,6 +325,21 @@ fn way_out(way: WayOut) {
             "esc-bridge {bridge_pid} still running 5 s after the launcher"
         );
         std::thread::sleep(Duration::from_millis(20));
+    }
+    // No process of the rig is left, the stalled one included.
+    for pid in &rig_pids {
+        assert!(
+            !Path::new(&format!("/proc/{pid}")).exists()
+                || std::fs::read_to_string(format!("/proc/{pid}/stat"))
+                    .is_ok_and(|stat| stat.contains(") Z ")),
+            "{way:?}: rig process {pid} still running after the launcher"
+        );
+    }
+    // Nor any of its files, but after a killed launcher (the next run of
+    // the id clears those).
+    if !matches!(way, WayOut::LauncherKilled) {
+        let files = rig_files_left(&rig_id);
+        assert!(files.is_empty(), "{way:?}: left behind: {files:?}");
     }
     let capture = capture.finish();
     remove_rig_files(&rig_id);
@@ -292,14 +354,43 @@ fn way_out(way: WayOut) {
             assert_eq!(status.code(), Some(143), "{way:?}: {status}\n{stderr}")
         }
         WayOut::LauncherKilled => assert_eq!(status.signal(), Some(libc::SIGKILL)),
-        WayOut::ControllerSilent | WayOut::EscOffline => {
+        WayOut::ControllerSilent
+        | WayOut::EscOffline
+        | WayOut::PlantKilled
+        | WayOut::DisturbanceKilled
+        | WayOut::ControllerStalled => {
             assert_eq!(status.code(), Some(4), "{way:?}: {status}\n{stderr}")
         }
     }
-    match way {
-        WayOut::ControllerSilent => assert!(stderr.contains("controller-proc"), "{stderr}"),
-        WayOut::EscOffline => assert!(stderr.contains("offline"), "{stderr}"),
-        _ => {}
+    if let Some(culprit) = way.culprit() {
+        // One error line names the process and the tick.
+        let line = error_line(&stderr);
+        assert!(
+            line.contains(culprit) && line.contains("tick"),
+            "{way:?}: the error line does not name {culprit} and its tick: {line}"
+        );
+        // Found at once when it died, within the peer timeout when it
+        // stalled.
+        let failure: serde_json::Value =
+            serde_json::from_str(&std::fs::read_to_string(out.join("failure.json")).unwrap())
+                .unwrap();
+        let detected_ns = failure["detected_monotonic_ns"].as_u64().unwrap();
+        let detection = Duration::from_nanos(detected_ns.saturating_sub(signalled_ns));
+        let bound = match way {
+            WayOut::ControllerStalled => Duration::from_millis(PEER_TIMEOUT_MS),
+            _ => Duration::ZERO,
+        } + VM_DETECTION_SLACK;
+        assert!(
+            detected_ns >= signalled_ns && detection <= bound,
+            "{way:?}: detected {detection:?} after the signal, bound {bound:?}"
+        );
+        eprintln!(
+            "{way:?}: detected {:.0} ms after the signal",
+            detection.as_secs_f64() * 1e3
+        );
+    }
+    if matches!(way, WayOut::EscOffline) {
+        assert!(stderr.contains("offline"), "{stderr}");
     }
     let bridge_text = std::fs::read_to_string(out.join("logs/esc-bridge.log")).unwrap_or_default();
     assert!(
@@ -347,6 +438,21 @@ fn issue_15_vcan_a_silent_controller_holds_zero_then_disarms() {
 #[test]
 fn issue_15_vcan_an_offline_esc_holds_zero_then_disarms() {
     way_out(WayOut::EscOffline);
+}
+
+#[test]
+fn issue_16_vcan_a_killed_plant_is_named_and_the_escs_held_at_zero_then_disarmed() {
+    way_out(WayOut::PlantKilled);
+}
+
+#[test]
+fn issue_16_vcan_a_killed_disturbance_is_named_and_the_escs_held_at_zero_then_disarmed() {
+    way_out(WayOut::DisturbanceKilled);
+}
+
+#[test]
+fn issue_16_vcan_a_stalled_controller_is_named_and_the_escs_held_at_zero_then_disarmed() {
+    way_out(WayOut::ControllerStalled);
 }
 
 /// `ip link set IFACE up|down`.
