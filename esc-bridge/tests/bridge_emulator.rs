@@ -368,12 +368,18 @@ fn the_emulator_holds_a_command_for_the_timeout_then_stops() {
     }
     assert!(emulator.is_armed(), "SafetyState + ArmingStatus came first");
     let mut speed_at = Vec::new();
+    let mut held_through = None;
     for tick in 0..600 {
         emulator
             .step(tick, tick * 1000, &mut |_: &CanFrame| {})
             .expect("step");
         speed_at.push(emulator.mean_speeds_rad_s().next().expect("esc"));
+        if emulator.holds_a_moving_command() {
+            held_through = Some(tick);
+        }
     }
+    // What esc-sim, asked to stop, waits out: the command until its timeout.
+    assert_eq!(held_through, Some(199));
     // Running towards 800 rad/s until 200 ticks, then spinning down to 0.
     assert!(speed_at[199] > 790.0, "{}", speed_at[199]);
     assert!(speed_at[210] < speed_at[199]);
@@ -706,6 +712,8 @@ fn the_stop_sequence_holds_zero_then_disarms_the_emulated_escs_and_nothing_spins
         !emulator.is_timed_out(),
         "stopped by zeros, not by the timeout"
     );
+    // Nothing for esc-sim, asked to stop now, to wait out.
+    assert!(!emulator.holds_a_moving_command());
     // Spinning down from 700 rad/s with τ = 20 ms: ~0 after 300 ms.
     let speed = emulator.mean_speeds_rad_s().next().expect("esc");
     assert!(speed < 700.0 * (-15.0_f64).exp() + 1e-9, "{speed}");

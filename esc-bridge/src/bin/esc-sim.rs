@@ -16,7 +16,8 @@
 //! `command_timeout_ms` stops its motor, as AP_Periph does: wall time in
 //! lockstep, emulated time in realtime (the same at real time).
 //! Runs until SIGINT/SIGTERM (the launcher stops it after the run) or
-//! `duration_s`; exit status 0 on a clean stop, 1 on a CAN failure, 2 on
+//! `duration_s`, and then, if its motors still follow a non-zero command,
+//! until the command timeout stops them; exit status 0 on a clean stop, 1 on a CAN failure, 2 on
 //! bad input.
 
 use std::fs::File;
@@ -290,9 +291,32 @@ fn run(
     let state_file = resolved.setup.state_file.as_deref();
     let mut known_ids: Vec<Option<NodeId>> = emulator.nodes().map(|(_, node, _)| node).collect();
     let mut armed = emulator.is_armed();
-    let stopping =
+    let stop_requested =
         || STOP.load(Ordering::SeqCst) || resolved.deadline.is_some_and(|at| Instant::now() >= at);
-    while !stopping() {
+    // Asked to stop while its motors still follow a non-zero command (the
+    // bridge died without its stop sequence), an ESC keeps them on it until
+    // its own command timeout; so does the emulator, and its log shows the
+    // motors stopping. Bounded: one timeout and a tick of wall time.
+    let mut holding_until: Option<Instant> = None;
+    loop {
+        if stop_requested() {
+            if !emulator.holds_a_moving_command() {
+                break;
+            }
+            let now = Instant::now();
+            let until = *holding_until.get_or_insert_with(|| {
+                eprintln!(
+                    "esc-sim: stop requested with the motors on a non-zero command: holding it until the command timeout, as an ESC does"
+                );
+                now + hold_limit(resolved)
+            });
+            if now >= until {
+                eprintln!(
+                    "esc-sim: warning: still commanded after the command timeout: stopping anyway"
+                );
+                break;
+            }
+        }
         let time_driven = resolved.setup.mode == RunMode::Realtime || emulator.is_timed_out();
         if time_driven {
             // One motor step per elapsed tick, catching up after a stall so
@@ -361,6 +385,14 @@ fn run(
         }
     }
     Ok(())
+}
+
+/// How long a stop may wait for the command timeout: the timeout in wall
+/// time (one emulated tick per period) and one tick more.
+fn hold_limit(resolved: &Resolved) -> Duration {
+    Duration::from_nanos(
+        (resolved.emulator.command_timeout_ticks + 1).saturating_mul(resolved.period_ns),
+    )
 }
 
 /// Answers a service request to an emulated node (GetNodeInfo); false

@@ -583,4 +583,17 @@ impl EscEmulator {
     pub fn is_timed_out(&self) -> bool {
         self.timed_out
     }
+
+    /// Whether the motors are armed and follow a command that is not all
+    /// zero and has not timed out: what only a zero command or the command
+    /// timeout stops.
+    pub fn holds_a_moving_command(&self) -> bool {
+        let len = self.command_len;
+        let moving = if self.rpm_mode {
+            self.rpm[..len].iter().any(|rpm| *rpm != 0)
+        } else {
+            self.command[..len].iter().any(|raw| *raw != 0)
+        };
+        self.is_armed() && self.command_tick.is_some() && !self.timed_out && moving
+    }
 }

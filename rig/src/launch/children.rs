@@ -115,6 +115,10 @@ pub(super) struct Emulator {
     pub(super) child: Child,
     pub(super) log: PathBuf,
     pub(super) exit: Option<ExitStatus>,
+    /// How long it may take to stop: asked while its motors still follow a
+    /// non-zero command (the bridge died), it holds them until its command
+    /// timeout, as an ESC does.
+    pub(super) grace: Duration,
 }
 
 impl Emulator {
@@ -130,7 +134,7 @@ impl Emulator {
         last_log_line(&self.log)
     }
 
-    /// SIGTERM, a grace period, SIGKILL; always reaped.
+    /// SIGTERM, its grace period, SIGKILL; always reaped.
     pub(super) fn stop(&mut self) {
         self.poll_exit();
         if self.exit.is_none() {
@@ -140,7 +144,7 @@ impl Emulator {
                     libc::kill(pid, libc::SIGTERM);
                 }
             }
-            let deadline = Instant::now() + STOP_GRACE;
+            let deadline = Instant::now() + self.grace;
             while Instant::now() < deadline && self.exit.is_none() {
                 std::thread::sleep(Duration::from_millis(2));
                 self.poll_exit();
@@ -185,10 +189,18 @@ pub(super) fn start_emulator(
     })?;
     let args_out = vec!["--run".to_string(), description.display().to_string()];
     let child = spawn_child("esc-sim", &sibling_binary("esc-sim"), &args_out, &log)?;
+    // The command timeout in wall time: one emulated 1 ms tick per period
+    // in realtime; lockstep's timeout is on the wall clock.
+    let period_ns = match run.plan.mode {
+        RunMode::Lockstep => rig_msgs::TICK_PERIOD_NS,
+        RunMode::Realtime => run.plan.period_ns,
+    };
+    let command_timeout = Duration::from_nanos(setup.command_timeout_ms.saturating_mul(period_ns));
     let mut emulator = Emulator {
         child,
         log,
         exit: None,
+        grace: STOP_GRACE + command_timeout,
     };
     let deadline = Instant::now() + ready_timeout;
     loop {

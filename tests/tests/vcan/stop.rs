@@ -5,7 +5,9 @@
 //! the emulated VM loses a few percent of the frames, so only what
 //! survives is asserted), for the run's end, Ctrl-C, SIGTERM, the launcher
 //! killed, the controller killed or stalled (SIGSTOP), the plant or the
-//! disturbance killed, and an ESC going offline. Where a rig process is at
+//! disturbance killed, and an ESC going offline. When the bridge itself is
+//! killed, the ESCs' own command timeout stops the motors, as the emulator
+//! shows. Where a rig process is at
 //! fault, the launcher's error line names it and its tick, and no process or
 //! file of the rig is left.
 
@@ -176,6 +178,9 @@ enum WayOut {
     /// The controller is stopped (SIGSTOP) and never continued: a stall,
     /// not a death, so only its silence tells.
     ControllerStalled,
+    /// The bridge itself is killed: nobody commands zero, and the ESCs'
+    /// own command timeout must stop the motors.
+    BridgeKilled,
 }
 
 impl WayOut {
@@ -186,6 +191,7 @@ impl WayOut {
             WayOut::ControllerSilent | WayOut::ControllerStalled => Some("controller-proc"),
             WayOut::PlantKilled => Some("plant-proc"),
             WayOut::DisturbanceKilled => Some("disturbance-proc"),
+            WayOut::BridgeKilled => Some("esc-bridge"),
             WayOut::Interrupt | WayOut::Terminate | WayOut::LauncherKilled | WayOut::EscOffline => {
                 None
             }
@@ -315,6 +321,7 @@ fn way_out(way: WayOut) {
         WayOut::ControllerStalled => {
             signal(child_pid(launcher_pid, "controller-proc"), libc::SIGSTOP)
         }
+        WayOut::BridgeKilled => signal(bridge_pid, libc::SIGKILL),
     }
     let status = wait_exit(launcher.child(), Duration::from_secs(30));
     // The bridge outlives a killed launcher by its stop sequence, no more.
@@ -358,7 +365,8 @@ fn way_out(way: WayOut) {
         | WayOut::EscOffline
         | WayOut::PlantKilled
         | WayOut::DisturbanceKilled
-        | WayOut::ControllerStalled => {
+        | WayOut::ControllerStalled
+        | WayOut::BridgeKilled => {
             assert_eq!(status.code(), Some(4), "{way:?}: {status}\n{stderr}")
         }
     }
@@ -392,6 +400,10 @@ fn way_out(way: WayOut) {
     if matches!(way, WayOut::EscOffline) {
         assert!(stderr.contains("offline"), "{stderr}");
     }
+    if matches!(way, WayOut::BridgeKilled) {
+        assert_escs_timed_out(&capture, &esc_sim_log);
+        return;
+    }
     let bridge_text = std::fs::read_to_string(out.join("logs/esc-bridge.log")).unwrap_or_default();
     assert!(
         bridge_text.contains("esc-bridge: ESCs disarmed"),
@@ -413,6 +425,35 @@ fn way_out(way: WayOut) {
         let esc_sim = std::fs::read_to_string(&esc_sim_log).unwrap();
         assert!(esc_sim.contains("esc-sim: disarmed"), "{way:?}:\n{esc_sim}");
     }
+}
+
+/// The bridge died mid-flight: its last command on the bus is not zero,
+/// and the emulated ESCs' own command timeout stopped the motors, as real
+/// ones do, before esc-sim exited.
+fn assert_escs_timed_out(capture: &Log, esc_sim_log: &Path) {
+    let from_bridge = census(&capture.sent_by(BRIDGE_NODE_ID));
+    let last = from_bridge
+        .commands
+        .iter()
+        .rev()
+        .find(|(_, sent)| matches!(sent, Sent::Raw(_) | Sent::Rpm(_)));
+    assert!(
+        matches!(last, Some((_, Sent::Raw(slots))) if slots.iter().any(|slot| *slot != 0)),
+        "the killed bridge's last command on the bus: {last:?}"
+    );
+    // In the VM the timeout (1 s of wall time at its period) usually comes
+    // before the launcher's stop; where the stop comes first, esc-sim says
+    // so and holds the command until the timeout all the same.
+    let esc_sim = std::fs::read_to_string(esc_sim_log).unwrap();
+    let timed_out = format!(
+        "esc-sim: no RawCommand for {} ms",
+        esc_bridge::setup::emulator_defaults::COMMAND_TIMEOUT_MS
+    );
+    assert!(
+        esc_sim.contains(&timed_out),
+        "no {timed_out:?} in:\n{esc_sim}"
+    );
+    assert!(!esc_sim.contains("still commanded"), "{esc_sim}");
 }
 
 #[test]
@@ -453,6 +494,11 @@ fn issue_16_vcan_a_killed_disturbance_is_named_and_the_escs_held_at_zero_then_di
 #[test]
 fn issue_16_vcan_a_stalled_controller_is_named_and_the_escs_held_at_zero_then_disarmed() {
     way_out(WayOut::ControllerStalled);
+}
+
+#[test]
+fn issue_16_vcan_a_killed_bridge_is_named_and_the_escs_own_timeout_stops_the_motors() {
+    way_out(WayOut::BridgeKilled);
 }
 
 /// `ip link set IFACE up|down`.
