@@ -29,7 +29,7 @@
 #
 # Environment knobs:
 #   QUADRIG_VENV            venv with virtme-ng (default /var/tmp/quadrig-venv)
-#   QUADRIG_VCAN_TIMEOUT_S  hard limit for the whole VM run incl. boot (default 1800)
+#   QUADRIG_VCAN_TIMEOUT_S  hard limit for the whole VM run incl. boot (default 2700)
 #   QUADRIG_VCAN_MEMORY     guest RAM (default 4G; /dev/shm and /tmp get ~half)
 #   QUADRIG_VCAN_CPUS       guest CPUs (default 2)
 #   QUADRIG_VCAN_KERNEL     guest kernel image (default: newest /boot/vmlinuz-* with vcan.ko)
@@ -44,7 +44,7 @@ set -euo pipefail
 
 IFACE=vcan0
 VENV="${QUADRIG_VENV:-/var/tmp/quadrig-venv}"
-TIMEOUT_S="${QUADRIG_VCAN_TIMEOUT_S:-1800}"
+TIMEOUT_S="${QUADRIG_VCAN_TIMEOUT_S:-2700}"
 MEMORY="${QUADRIG_VCAN_MEMORY:-4G}"
 CPUS="${QUADRIG_VCAN_CPUS:-2}"
 

@@ -180,7 +180,7 @@ pub struct EmulatorSetup {
     /// them to run.
     pub require_arming: bool,
     /// Exit after this many seconds of wall time, (0, 86400] (none: until
-    /// SIGINT or SIGTERM).
+    /// SIGINT or SIGTERM); then [`Self::stop_hold`] at most.
     pub duration_s: Option<f64>,
     /// Write every frame sent and received here (`candump -L` format).
     pub can_log: Option<PathBuf>,
@@ -249,6 +249,19 @@ impl EmulatorSetup {
             require_arming: true,
             duration_s: None,
             can_log: None,
+        }
+    }
+
+    /// How long a stop request waits for the realtime command timeout, wall
+    /// time (one emulated 1 ms tick per period, and one tick more); zero in
+    /// lockstep, whose motors move only on a command, so nothing runs on
+    /// after one (`esc-sim`'s hold, the launcher's grace for it).
+    pub fn stop_hold(&self) -> std::time::Duration {
+        match self.mode {
+            RunMode::Lockstep => std::time::Duration::ZERO,
+            RunMode::Realtime => std::time::Duration::from_micros(
+                (self.command_timeout_ms + 1).saturating_mul(self.period_us),
+            ),
         }
     }
 

@@ -771,3 +771,15 @@ fn status_extended_reaches_the_feedback_in_realtime() {
     let bank = SimEscBank::new(MOTOR, HOVER, DT).update(&command(0, speeds));
     assert!(bank.esc_output_pct.iter().all(|pct| pct.is_nan()));
 }
+
+#[test]
+fn a_stop_waits_out_the_command_timeout_on_the_emulated_clock_in_realtime_only() {
+    let mut setup = esc_bridge::setup::EmulatorSetup::new("vcan0".to_string(), MOTOR, 0.0);
+    setup.command_timeout_ms = 200;
+    assert_eq!(setup.stop_hold(), Duration::ZERO, "lockstep");
+    setup.mode = rig_msgs::RunMode::Realtime;
+    assert_eq!(setup.stop_hold(), Duration::from_millis(201));
+    // Slowed: each emulated 1 ms tick lasts a period.
+    setup.period_us = 5000;
+    assert_eq!(setup.stop_hold(), Duration::from_micros(201 * 5000));
+}

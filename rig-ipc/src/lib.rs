@@ -19,5 +19,4 @@ pub mod process;
 pub mod realtime;
 pub mod shell;
 pub mod signals;
-pub mod spin_gate;
 pub mod tick_timing;

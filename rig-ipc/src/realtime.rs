@@ -69,7 +69,7 @@ mod timing;
 pub use baseline::{TimerBaseline, timer_baseline};
 pub use deadline::{DeadlineMonitor, MonitorVerdict, OverrunAction};
 pub use histogram::{LatencyHistogram, LatencySummary};
-pub use hygiene::{HygieneWarning, REALTIME_TIMER_SLACK_NS, RealtimeOptions, apply};
+pub use hygiene::{HygieneWarning, RealtimeOptions, apply};
 pub use pacing::{
     Pacer, RealtimeError, Release, monotonic_now_ns, spin_to_release, try_monotonic_now_ns,
 };

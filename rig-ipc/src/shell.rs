@@ -62,7 +62,6 @@ pub struct Shell {
     config_hash: u64,
     input_timeout: Duration,
     spin: Duration,
-    spin_gate: crate::spin_gate::SpinGate,
 }
 
 impl Shell {
@@ -80,7 +79,6 @@ impl Shell {
             config_hash: run.config_hash,
             input_timeout: run.input_timeout(),
             spin: run.spin(),
-            spin_gate: crate::spin_gate::SpinGate::default(),
         };
         Ok(shell)
     }
@@ -175,15 +173,12 @@ impl Shell {
     }
 
     /// Blocks until something may have arrived or `until` passes: yield-polls
-    /// during the spin budget (measured from `started`) unless yields have
-    /// been giving the core away ([`crate::spin_gate`]), then sleeps on the
+    /// during the spin budget (measured from `started`), then sleeps on the
     /// inbox in slices. Also watches for `Stop`.
     pub fn idle(&self, started: Instant, until: Instant) -> Result<(), ProcessError> {
         let now = Instant::now();
-        if now.duration_since(started) < self.spin && self.spin_gate.may_spin(now) {
+        if now.duration_since(started) < self.spin {
             std::thread::yield_now();
-            let after = Instant::now();
-            self.spin_gate.yielded(after.duration_since(now), after);
             return Ok(());
         }
         self.check_stop()?;

@@ -100,13 +100,12 @@ pub struct RunArgs {
     pub cpu: Option<usize>,
     /// Pin all four rig processes to this CPU, in either mode; refused →
     /// warning. For lockstep beside other load (a build): the hand-overs
-    /// stay on one core and the scheduler moves the load to the others. In
-    /// realtime it puts the whole tick chain on one core.
+    /// stay on one core and the scheduler moves the load to the others.
+    /// Not for realtime: the whole tick chain on one core missed about 10×
+    /// the floor's deadlines (docs/performance.md).
     #[arg(long, conflicts_with = "cpu")]
     pub rig_cpu: Option<usize>,
-    /// Timer slack to request, ns (0: the OS's default, 50000 on Linux).
-    /// Default: 1 in realtime, so the sleeps before each release wake on
-    /// time; the OS's default in lockstep, which never sleeps on a timer.
+    /// Timer slack to request, ns (Linux default 50000; 1 is the finest).
     #[arg(long)]
     pub timer_slack_ns: Option<u64>,
     /// Realtime overrun policy: stop the run after this many deadline misses
@@ -397,10 +396,7 @@ impl RunArgs {
                 sched_fifo_priority: self.sched_fifo,
                 lock_memory: self.lock_memory,
                 cpu: self.rig_cpu.or(self.cpu),
-                timer_slack_ns: self.timer_slack_ns.or(match mode {
-                    RunMode::Realtime => Some(rig_ipc::realtime::REALTIME_TIMER_SLACK_NS),
-                    RunMode::Lockstep => None,
-                }),
+                timer_slack_ns: self.timer_slack_ns,
                 halt_after_misses: self.halt_after_misses,
                 grace_ticks: self.grace_ticks,
             },
@@ -458,26 +454,6 @@ mod tests {
             realtime,
             hash(&["--mode", "realtime", "--period-us", "5000"])
         );
-    }
-
-    #[test]
-    fn realtime_asks_for_the_finest_timer_slack_unless_told_and_lockstep_for_none() {
-        let scenario = concat!(env!("CARGO_MANIFEST_DIR"), "/../scenarios/ship-deck.toml");
-        let slack = |extra: &[&str]| {
-            Cli::parse_from(["rig", scenario].iter().chain(extra))
-                .run
-                .resolve()
-                .unwrap()
-                .plan
-                .timer_slack_ns
-        };
-        assert_eq!(slack(&["--mode", "realtime"]), Some(1));
-        assert_eq!(slack(&[]), None);
-        assert_eq!(
-            slack(&["--mode", "realtime", "--timer-slack-ns", "0"]),
-            Some(0)
-        );
-        assert_eq!(slack(&["--timer-slack-ns", "2000"]), Some(2000));
     }
 
     #[test]

@@ -16,8 +16,8 @@
 //! `command_timeout_ms` stops its motor, as AP_Periph does: wall time in
 //! lockstep, emulated time in realtime (the same at real time).
 //! Runs until SIGINT/SIGTERM (the launcher stops it after the run) or
-//! `duration_s`, and then, if its motors still follow a non-zero command,
-//! until the command timeout stops them; exit status 0 on a clean stop, 1 on a CAN failure, 2 on
+//! `duration_s`; in realtime, if its motors still follow a non-zero
+//! command then, until the command timeout stops them; exit status 0 on a clean stop, 1 on a CAN failure, 2 on
 //! bad input.
 
 use std::fs::File;
@@ -293,14 +293,16 @@ fn run(
     let mut armed = emulator.is_armed();
     let stop_requested =
         || STOP.load(Ordering::SeqCst) || resolved.deadline.is_some_and(|at| Instant::now() >= at);
-    // Asked to stop while its motors still follow a non-zero command (the
-    // bridge died without its stop sequence), an ESC keeps them on it until
-    // its own command timeout; so does the emulator, and its log shows the
-    // motors stopping. Bounded: one timeout and a tick of wall time.
+    // Asked to stop in realtime while its motors still follow a non-zero
+    // command (the bridge died without its stop sequence), an ESC keeps
+    // them on it until its own command timeout; so does the emulator, and
+    // its log shows the motors stopping. Bounded: one timeout and a tick of
+    // wall time (none in lockstep, where motors move only on a command).
+    let hold = resolved.setup.stop_hold();
     let mut holding_until: Option<Instant> = None;
     loop {
         if stop_requested() {
-            if !emulator.holds_a_moving_command() {
+            if hold.is_zero() || !emulator.holds_a_moving_command() {
                 break;
             }
             let now = Instant::now();
@@ -308,11 +310,12 @@ fn run(
                 eprintln!(
                     "esc-sim: stop requested with the motors on a non-zero command: holding it until the command timeout, as an ESC does"
                 );
-                now + hold_limit(resolved)
+                now + hold
             });
             if now >= until {
                 eprintln!(
-                    "esc-sim: warning: still commanded after the command timeout: stopping anyway"
+                    "esc-sim: warning: commands still arriving {} ms after the stop request: exiting with the motors commanded",
+                    hold.as_millis()
                 );
                 break;
             }
@@ -385,14 +388,6 @@ fn run(
         }
     }
     Ok(())
-}
-
-/// How long a stop may wait for the command timeout: the timeout in wall
-/// time (one emulated tick per period) and one tick more.
-fn hold_limit(resolved: &Resolved) -> Duration {
-    Duration::from_nanos(
-        (resolved.emulator.command_timeout_ticks + 1).saturating_mul(resolved.period_ns),
-    )
 }
 
 /// Answers a service request to an emulated node (GetNodeInfo); false

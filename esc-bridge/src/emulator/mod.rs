@@ -584,16 +584,16 @@ impl EscEmulator {
         self.timed_out
     }
 
-    /// Whether the motors are armed and follow a command that is not all
-    /// zero and has not timed out: what only a zero command or the command
-    /// timeout stops.
+    /// Whether any ESC drives its motor from the latest command (armed,
+    /// with a node ID, a positive command in its slot, not timed out): what
+    /// only a zero command or the command timeout ends.
     pub fn holds_a_moving_command(&self) -> bool {
-        let len = self.command_len;
-        let moving = if self.rpm_mode {
-            self.rpm[..len].iter().any(|rpm| *rpm != 0)
-        } else {
-            self.command[..len].iter().any(|raw| *raw != 0)
-        };
-        self.is_armed() && self.command_tick.is_some() && !self.timed_out && moving
+        self.escs.iter().any(|esc| {
+            if self.rpm_mode {
+                self.effective_speed_rad_s(esc) > 0.0
+            } else {
+                self.effective_raw(esc) > 0
+            }
+        })
     }
 }

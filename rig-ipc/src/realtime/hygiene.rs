@@ -39,12 +39,6 @@ pub struct RealtimeOptions {
     pub timer_slack_ns: Option<u64>,
 }
 
-/// The timer slack a realtime run requests unless told otherwise, ns: the
-/// finest. Linux lets every thread wake up to 50 µs after its timer by
-/// default, which the plant's and the consumers' sleeps before each release
-/// would add to their lateness; setting it needs no privilege.
-pub const REALTIME_TIMER_SLACK_NS: u64 = 1;
-
 /// One request of [`apply`] that the OS refused, or that was not attempted
 /// because it was invalid or would be unsafe. The message says what the run
 /// does instead (e.g. "running SCHED_OTHER"); the OS's error, where there is

@@ -92,7 +92,8 @@ pub fn bench(options: &BenchOptions<'_>) -> Result<BenchReport, BenchError> {
     // 2b, 2c. The cost of recording to Rerun.
     let rerun_cost = rerun_cost::measure(options, &scenario, &scenario_arg, id)?;
 
-    // 2d. The same lockstep run with CPU-bound jobs beside it.
+    // 2d. The same lockstep run with CPU-bound jobs beside it, then pinned
+    // (`--rig-cpu`) idle and beside them.
     let contended = match options.contention_jobs {
         0 => None,
         jobs => Some(contention::contended(

@@ -49,7 +49,9 @@ pub struct RealtimeMargin {
     pub worst_process: &'static str,
     /// Its misses.
     pub worst_process_misses: u64,
-    /// The empty paced loop's misses over as many ticks.
+    /// The empty paced loop's misses over as many ticks. It has no grace
+    /// window, so it counts the first `--grace-ticks` (100) that the
+    /// processes leave out: if anything, the ratio flatters the rig.
     pub floor_misses: u64,
     /// `worst_process_misses / floor_misses`; absent when the floor
     /// missed none.

@@ -30,8 +30,6 @@ pub(super) fn soak(
     let ticks = (realtime_s * 1000.0).round() as u64;
     let realtime_options = RealtimeOptions {
         sched_fifo_priority: sched_fifo,
-        // The rig's realtime default, so the floor sleeps as the plant does.
-        timer_slack_ns: Some(realtime::REALTIME_TIMER_SLACK_NS),
         ..Default::default()
     };
     let baseline = std::thread::spawn(move || {

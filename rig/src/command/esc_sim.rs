@@ -79,7 +79,9 @@ pub struct EscSimArgs {
     /// Run the motors without waiting for SafetyState/ArmingStatus.
     #[arg(long)]
     no_arming: bool,
-    /// Exit after this many seconds of wall time (default: until SIGTERM).
+    /// Exit after this many seconds of wall time (default: until SIGTERM);
+    /// in realtime, motors still on a non-zero command first run out
+    /// their command timeout.
     #[arg(long)]
     duration_s: Option<f64>,
     /// Write every frame sent and received (candump -L format).

@@ -115,9 +115,9 @@ pub(super) struct Emulator {
     pub(super) child: Child,
     pub(super) log: PathBuf,
     pub(super) exit: Option<ExitStatus>,
-    /// How long it may take to stop: asked while its motors still follow a
-    /// non-zero command (the bridge died), it holds them until its command
-    /// timeout, as an ESC does.
+    /// How long it may take to stop: asked in realtime while its motors
+    /// still follow a non-zero command (the bridge died), it holds them
+    /// until its command timeout, as an ESC does.
     pub(super) grace: Duration,
 }
 
@@ -189,18 +189,11 @@ pub(super) fn start_emulator(
     })?;
     let args_out = vec!["--run".to_string(), description.display().to_string()];
     let child = spawn_child("esc-sim", &sibling_binary("esc-sim"), &args_out, &log)?;
-    // The command timeout in wall time: one emulated 1 ms tick per period
-    // in realtime; lockstep's timeout is on the wall clock.
-    let period_ns = match run.plan.mode {
-        RunMode::Lockstep => rig_msgs::TICK_PERIOD_NS,
-        RunMode::Realtime => run.plan.period_ns,
-    };
-    let command_timeout = Duration::from_nanos(setup.command_timeout_ms.saturating_mul(period_ns));
     let mut emulator = Emulator {
         child,
         log,
         exit: None,
-        grace: STOP_GRACE + command_timeout,
+        grace: STOP_GRACE + setup.stop_hold(),
     };
     let deadline = Instant::now() + ready_timeout;
     loop {

@@ -154,7 +154,7 @@ const PEER_TIMEOUT_MS: u64 = 2000;
 
 /// What the VM may add to a detection bound. On the host a death is
 /// found within 100 ms of wall time (`tests/faults.rs`); the VM runs
-/// 16–25× slower, and here a kill was found 149–465 ms after the signal and
+/// 16–25× slower, and here a kill was found 43–465 ms after the signal and
 /// a stall 363 ms after the peer timeout.
 const VM_DETECTION_SLACK: Duration = Duration::from_millis(1500);
 
@@ -453,7 +453,15 @@ fn assert_escs_timed_out(capture: &Log, esc_sim_log: &Path) {
         esc_sim.contains(&timed_out),
         "no {timed_out:?} in:\n{esc_sim}"
     );
-    assert!(!esc_sim.contains("still commanded"), "{esc_sim}");
+    assert!(!esc_sim.contains("commands still arriving"), "{esc_sim}");
+    eprintln!(
+        "BridgeKilled: the command timed out {} the launcher's stop",
+        if esc_sim.contains("holding it until the command timeout") {
+            "after"
+        } else {
+            "before"
+        }
+    );
 }
 
 #[test]
