@@ -17,8 +17,8 @@
 //! lockstep, emulated time in realtime (the same at real time).
 //! Runs until SIGINT/SIGTERM (the launcher stops it after the run) or
 //! `duration_s`; in realtime, if its motors still follow a non-zero
-//! command then, until the command timeout stops them; exit status 0 on a clean stop, 1 on a CAN failure, 2 on
-//! bad input.
+//! command then, until the command timeout stops them. Exit status 0 on a
+//! clean stop, 1 on a CAN failure, 2 on bad input.
 
 use std::fs::File;
 use std::io::BufWriter;
