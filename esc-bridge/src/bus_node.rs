@@ -17,7 +17,7 @@ use crate::dronecan::node::{
     TableError,
 };
 use crate::dronecan::{
-    Allocation, ArmingStatus, BoundedBytes, CanId, EncodeError, EscStatus, ExecuteOpcodeResponse,
+    Allocation, ArmingStatus, BoundedBytes, EncodeError, EscStatus, ExecuteOpcodeResponse,
     GetNodeInfoRequest, GetNodeInfoResponse, GetSetResponse, Message, NodeId, NodeStatus, Port,
     Priority, RawCommand, ReceivedTransfer, Receiver, RpmCommand, SafetyState, ServicePayload,
     SoftwareVersion, TransferId, Transmitter, UniqueId,
@@ -472,10 +472,8 @@ impl<B: CanBus, C: FnMut() -> u64> BusNode<B, C> {
                 _ => continue,
             };
             let now_us = self.now_us();
-            if let Ok(can_id) = CanId::from_raw(frame.id()) {
-                self.own.check(&can_id)?;
-            }
             if let Ok(Some(transfer)) = self.receiver.accept(&frame, now_us) {
+                self.own.check(&transfer)?;
                 self.serve(&transfer, now_us)?;
                 return Ok(Some((transfer, now_us)));
             }

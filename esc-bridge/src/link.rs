@@ -67,6 +67,8 @@ pub enum ForeignFrame {
     Remote(u32),
     /// A controller error frame (`CAN_ERR_FLAG`): its classes and details.
     Error(crate::can_error::ErrorFrame),
+    /// A CAN FD frame, with its identifier (flags masked off).
+    Fd(u32),
     /// A frame the backend could not represent (id or length out of range).
     Invalid(u32),
 }

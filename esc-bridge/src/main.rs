@@ -374,7 +374,7 @@ fn tick_loop(
             };
             let stats = bridge.stats();
             eprintln!(
-                "esc-bridge: CAN {interface}: {} frames sent, {} received, {} esc.Status, {} CRC errors, {} malformed, {} out of sequence, {} lost to receive-queue overflow, {} unexpected, {} send errors, {} stale ESC-ticks",
+                "esc-bridge: CAN {interface}: {} frames sent, {} received, {} esc.Status, {} CRC errors, {} malformed, {} out of sequence, {} lost to receive-queue overflow, {} unexpected, {} standard-id, {} remote, {} error frames, {} CAN FD, {} allocation requests; {} esc.Status missed, {} send errors, {} stale ESC-ticks",
                 stats.frames_sent,
                 stats.frames_received,
                 stats.status_received,
@@ -383,6 +383,12 @@ fn tick_loop(
                 stats.out_of_sequence_frames,
                 stats.rx_overflow_frames,
                 stats.unexpected_frames,
+                stats.standard_frames,
+                stats.remote_frames,
+                stats.error_frames,
+                stats.fd_frames,
+                stats.allocation_requests,
+                stats.status_missed,
                 stats.send_errors,
                 stats.stale_ticks
             );

@@ -2,8 +2,9 @@
 //!
 //! A raw CAN socket bound to one interface (`can0` on the bench, `vcan0`
 //! in tests). Error frames are enabled so bus errors reach the bridge's
-//! counters; the socket does not receive its own frames (a node on a real
-//! bus does not either). Frames are read with `recvmsg` so the kernel's
+//! counters, and CAN FD frames so that a mixed bus's FD traffic is counted
+//! as such instead of being dropped by the kernel unseen; the socket does
+//! not receive its own frames (a node on a real bus does not either). Frames are read with `recvmsg` so the kernel's
 //! receive-queue drop counter (`SO_RXQ_OVFL`) comes with them: a bridge
 //! that falls behind the bus is counted, not mistaken for a bad sender.
 
@@ -75,24 +76,12 @@ impl SocketCanBus {
         socket
             .set_nonblocking(true)
             .map_err(io("cannot make the socket non-blocking"))?;
-        let enable: libc::c_int = 1;
-        // SAFETY: a valid socket and an int option value of the right size.
-        let status = unsafe {
-            libc::setsockopt(
-                socket.as_raw_fd(),
-                libc::SOL_SOCKET,
-                libc::SO_RXQ_OVFL,
-                (&raw const enable).cast(),
-                size_of::<libc::c_int>() as libc::socklen_t,
-            )
-        };
-        if status != 0 {
-            return Err(
-                io("cannot enable receive-overflow reporting (SO_RXQ_OVFL)")(
-                    std::io::Error::last_os_error(),
-                ),
-            );
-        }
+        enable_option(&socket, libc::SOL_SOCKET, libc::SO_RXQ_OVFL)
+            .map_err(io("cannot enable receive-overflow reporting (SO_RXQ_OVFL)"))?;
+        // Sending stays classic CAN; FD frames are only received, to count.
+        enable_option(&socket, libc::SOL_CAN_RAW, libc::CAN_RAW_FD_FRAMES).map_err(io(
+            "cannot enable receiving CAN FD frames (CAN_RAW_FD_FRAMES)",
+        ))?;
         Ok(Self {
             socket,
             interface: interface.to_string(),
@@ -118,11 +107,13 @@ impl SocketCanBus {
     /// the crate's `read_frame`) to get the `SO_RXQ_OVFL` ancillary data: the
     /// kernel's count of frames dropped on this socket's full receive queue.
     fn read_one(&mut self) -> Result<Option<Received>, std::io::Error> {
-        // SAFETY: `can_frame` is plain old data; all-zero is a valid value.
-        let mut frame: libc::can_frame = unsafe { std::mem::zeroed() };
+        // SAFETY: `canfd_frame` is plain old data; all-zero is a valid value.
+        // A classic frame fills its first `CAN_MTU` bytes, laid out as
+        // `can_frame` (the kernel's own guarantee).
+        let mut frame: libc::canfd_frame = unsafe { std::mem::zeroed() };
         let mut iov = libc::iovec {
             iov_base: (&raw mut frame).cast(),
-            iov_len: size_of::<libc::can_frame>(),
+            iov_len: libc::CANFD_MTU,
         };
         let mut control = ControlBuffer([0; CONTROL_BYTES]);
         // SAFETY: plain old data; the pointers are filled in below.
@@ -163,11 +154,14 @@ impl SocketCanBus {
             // SAFETY: as above.
             header = unsafe { libc::CMSG_NXTHDR(&raw const message, header) };
         }
-        if read as usize != size_of::<libc::can_frame>() {
-            // Only CAN FD frames (not enabled on this socket) are longer.
-            return Ok(Some(Received::Foreign(ForeignFrame::Invalid(frame.can_id))));
-        }
-        Ok(Some(convert(&frame)))
+        Ok(Some(match read as usize {
+            libc::CAN_MTU => convert(frame.can_id, frame.len, &frame.data),
+            libc::CANFD_MTU => {
+                Received::Foreign(ForeignFrame::Fd(frame.can_id & libc::CAN_EFF_MASK))
+            }
+            // Nothing else is delivered on a raw socket without CAN XL.
+            _ => Received::Foreign(ForeignFrame::Invalid(frame.can_id)),
+        }))
     }
 
     /// Waits until a frame is queued or `timeout` passed.
@@ -193,13 +187,41 @@ impl SocketCanBus {
     }
 }
 
-/// Maps the kernel's `struct can_frame` to what the bridge handles.
-fn convert(frame: &libc::can_frame) -> Received {
-    let id_word = frame.can_id;
+/// Sets an integer socket option to 1.
+fn enable_option(
+    socket: &CanSocket,
+    level: libc::c_int,
+    option: libc::c_int,
+) -> Result<(), std::io::Error> {
+    let enable: libc::c_int = 1;
+    // SAFETY: a valid socket and an int option value of the right size.
+    let status = unsafe {
+        libc::setsockopt(
+            socket.as_raw_fd(),
+            level,
+            option,
+            (&raw const enable).cast(),
+            size_of::<libc::c_int>() as libc::socklen_t,
+        )
+    };
+    if status == 0 {
+        Ok(())
+    } else {
+        Err(std::io::Error::last_os_error())
+    }
+}
+
+/// Maps a classic frame (the kernel's `struct can_frame`: its id word,
+/// length and data) to what the bridge handles.
+fn convert(id_word: u32, len: u8, data: &[u8]) -> Received {
     if id_word & libc::CAN_ERR_FLAG != 0 {
+        let mut details = [0; 8];
+        for (detail, byte) in details.iter_mut().zip(data) {
+            *detail = *byte;
+        }
         return Received::Foreign(ForeignFrame::Error(ErrorFrame {
             classes: id_word & libc::CAN_ERR_MASK,
-            data: frame.data,
+            data: details,
         }));
     }
     let extended = id_word & libc::CAN_EFF_FLAG != 0;
@@ -216,7 +238,8 @@ fn convert(frame: &libc::can_frame) -> Received {
         // An 11-bit id fits in u16 (masked above).
         return Received::Foreign(ForeignFrame::StandardId(id as u16));
     }
-    match frame.data.get(..usize::from(frame.can_dlc)) {
+    // A classic frame's data is at most 8 bytes whatever the buffer holds.
+    match data.get(..usize::from(len)).filter(|data| data.len() <= 8) {
         Some(data) => match CanFrame::new(id, data) {
             Ok(frame) => Received::Frame(frame),
             Err(_) => Received::Foreign(ForeignFrame::Invalid(id)),

@@ -10,8 +10,8 @@ use esc_bridge::bridge::{
 };
 use esc_bridge::can_error::ErrorFrame;
 use esc_bridge::dronecan::{
-    ArmingStatus, CanFrame, EscStatus, Message, NodeId, NodeStatus, Priority, RawCommand, Receiver,
-    SafetyState, Transmitter,
+    Allocation, ArmingStatus, BoundedBytes, CanFrame, EscStatus, Message, NodeId, NodeStatus,
+    Priority, RawCommand, Receiver, SafetyState, TransferId, Transmitter, encode_anonymous,
 };
 use esc_bridge::emulator::{EmulatorConfig, EscEmulator, Event};
 use esc_bridge::link::{CanBus, ForeignFrame, LoopbackBus, Received};
@@ -219,6 +219,8 @@ fn garbage_is_counted_by_kind_and_never_disturbs_the_escs() {
     }
     esc_end.inject_towards_peer(Received::Frame(frames[1]));
     esc_end.inject_towards_peer(Received::Foreign(ForeignFrame::StandardId(0x123)));
+    esc_end.inject_towards_peer(Received::Foreign(ForeignFrame::Remote(0x123)));
+    esc_end.inject_towards_peer(Received::Foreign(ForeignFrame::Fd(0x1234_5678)));
     // Error-passive: a degraded bus, counted, the run goes on.
     esc_end.inject_towards_peer(Received::Foreign(ForeignFrame::Error(ErrorFrame {
         classes: 0x04,
@@ -248,9 +250,13 @@ fn garbage_is_counted_by_kind_and_never_disturbs_the_escs() {
     assert_eq!(stats.malformed_frames, 1, "empty: {stats:?}");
     assert_eq!(stats.out_of_sequence_frames, 1, "orphan: {stats:?}");
     assert_eq!(
-        stats.unexpected_frames, 4,
-        "std id, error, unknown type, unmapped: {stats:?}"
+        stats.unexpected_frames, 2,
+        "unknown type, unmapped: {stats:?}"
     );
+    assert_eq!(stats.standard_frames, 1, "{stats:?}");
+    assert_eq!(stats.error_frames, 1, "{stats:?}");
+    assert_eq!(stats.remote_frames, 1, "{stats:?}");
+    assert_eq!(stats.fd_frames, 1, "{stats:?}");
     assert_eq!(stats.status_received, 0);
     let news = bridge.take_bus_news();
     assert_eq!(news.len(), 1);
@@ -450,10 +456,25 @@ fn run_until_stopped(
     emulator_config: EmulatorConfig,
     inject: impl Fn(u64) -> Option<CanFrame>,
 ) -> (u64, BridgeError) {
+    match fly(emulator_config, 5000, inject, |_, _| false) {
+        (_, Some(stopped)) => stopped,
+        (_, None) => panic!("the bridge never stopped"),
+    }
+}
+
+/// Runs the bridge against emulated ESCs for `ticks` or until it stops.
+/// `inject` adds a frame of the test's at a tick; `drop` loses an ESC
+/// frame sent at a tick.
+fn fly(
+    emulator_config: EmulatorConfig,
+    ticks: u64,
+    inject: impl Fn(u64) -> Option<CanFrame>,
+    drop: impl Fn(u64, &CanFrame) -> bool,
+) -> (CanEscBridge, Option<(u64, BridgeError)>) {
     let mut bridge = CanEscBridge::new(bridge_config(EscMap::IDENTITY));
     let (mut bridge_end, mut esc_end) = LoopbackBus::pair();
     let mut emulator = EscEmulator::new(emulator_config).expect("emulator");
-    for tick in 0..5000u64 {
+    for tick in 0..ticks {
         for frame in bridge
             .command_frames(&command(tick, [HOVER; 4]))
             .expect("frames")
@@ -466,7 +487,9 @@ fn run_until_stopped(
         }
         emulator
             .step(tick, tick * 1000, &mut |frame: &CanFrame| {
-                esc_end.send(frame).expect("send")
+                if !drop(tick, frame) {
+                    esc_end.send(frame).expect("send")
+                }
             })
             .expect("step");
         if let Some(frame) = inject(tick) {
@@ -476,10 +499,99 @@ fn run_until_stopped(
             bridge.accept(&received, tick, tick * 1000);
         }
         if let Err(stop) = bridge.feedback(tick) {
-            return (tick, stop);
+            return (bridge, Some((tick, stop)));
         }
     }
-    panic!("the bridge never stopped");
+    (bridge, None)
+}
+
+/// A first-stage allocation request from a node out of the box.
+fn allocation_request() -> CanFrame {
+    let request = Allocation {
+        node_id: 0,
+        first_part_of_unique_id: true,
+        unique_id: BoundedBytes::new(b"quadri").expect("6 bytes"),
+    };
+    encode_anonymous(&request, Priority::LOW, TransferId::ZERO)
+        .expect("request")
+        .as_slice()[0]
+}
+
+#[test]
+fn a_lone_frame_with_the_bridges_node_id_is_noise_not_a_conflict() {
+    // Node 10 (the bridge's) as the source of a vendor data type's single
+    // frame: what 1 in 128 random identifiers looks like on a noisy bus.
+    let noise = CanFrame::new(24 << 24 | 20500 << 8 | 10, &[1, 2, 0xC0]).expect("frame");
+    let (bridge, stopped) = fly(
+        emulator_config(),
+        1000,
+        |tick| (tick == 50).then_some(noise),
+        |_, _| false,
+    );
+    assert!(stopped.is_none(), "{stopped:?}");
+    assert_eq!(bridge.stats().unexpected_frames, 1, "{:?}", bridge.stats());
+}
+
+#[test]
+fn an_allocation_request_once_every_esc_reported_is_counted_and_the_run_goes_on() {
+    let (bridge, stopped) = fly(
+        emulator_config(),
+        1000,
+        |tick| (tick == 100).then(allocation_request),
+        |_, _| false,
+    );
+    assert!(stopped.is_none(), "{stopped:?}");
+    assert_eq!(bridge.stats().allocation_requests, 1);
+}
+
+#[test]
+fn an_esc_gone_silent_while_a_node_asks_for_an_id_is_named_as_waiting() {
+    // ESC node 23 stops reporting at tick 300 (it rebooted without its ID)
+    // and a request comes at tick 400: "offline" would be the lesser news.
+    let (_, stopped) = fly(
+        emulator_config(),
+        2000,
+        |tick| (tick == 400).then(allocation_request),
+        |tick, frame| tick >= 300 && frame.id() & 0x7F == 23,
+    );
+    let (tick, error) = stopped.expect("stopped");
+    // Its last Status came in the 10 ticks before 300; offline 250 later.
+    assert!(
+        (300 + 240..=300 + 251).contains(&tick),
+        "tick {tick}: {error}"
+    );
+    assert!(
+        matches!(error, BridgeError::WaitingForNodeId { count: 1, .. }),
+        "{error}"
+    );
+}
+
+#[test]
+fn lost_status_transfers_are_counted_from_transfer_id_gaps() {
+    // Status every 10 ticks from each of 4 ESCs, as 3 frames each (14 bytes
+    // and the transfer CRC, 7 to a frame). Losing the first frame of ESC 21's 20th, 40th and 60th
+    // Status loses 3 transfers; nothing else is lost.
+    let starts = std::cell::Cell::new(0);
+    let (bridge, stopped) = fly(
+        emulator_config(),
+        1000,
+        |_| None,
+        |_, frame| {
+            let start = frame.id() & 0x7F == 21
+                && frame.id() >> 8 & 0xFFFF == u32::from(EscStatus::DATA_TYPE_ID)
+                && frame.data().last().is_some_and(|tail| tail & 0x80 != 0);
+            if start {
+                starts.set(starts.get() + 1);
+            }
+            start && [20, 40, 60].contains(&starts.get())
+        },
+    );
+    assert!(starts.get() > 60, "{} starts", starts.get());
+    assert!(stopped.is_none(), "{stopped:?}");
+    let stats = bridge.stats();
+    assert_eq!(stats.status_missed, 3, "{stats:?}");
+    // Each lost start leaves its 2 continuation frames without one.
+    assert_eq!(stats.out_of_sequence_frames, 6, "{stats:?}");
 }
 
 #[test]

@@ -2,9 +2,9 @@
 //! random and mutated frames (every ID, every length, every tail-byte state,
 //! the ESCs' node IDs and data types among them) never panic, every one is
 //! counted, and a frame the bridge rejects leaves what it knows of the ESCs
-//! exactly as it was, except one from its own node ID, which is a conflict
-//! however malformed. Crafted cases land in exactly the counter they
-//! belong to.
+//! exactly as it was, frames from its own node ID included (only a
+//! NodeStatus from it, a whole transfer, is a conflict). Crafted cases land
+//! in exactly the counter they belong to.
 
 use esc_bridge::bridge::{
     BridgeConfig, CanEscBridge, CommandScaling, EscCommand, EscMap, MAX_THROTTLE_SLEW_PER_S,
@@ -110,18 +110,16 @@ fn rejections(stats: &EscLinkStats) -> u64 {
 /// A 29-bit CAN ID: anything, or a message or service frame built from the
 /// fields a DroneCAN node would look at.
 fn can_id() -> impl Strategy<Value = u32> {
+    // Our own node ID among them: only a NodeStatus from it is a conflict.
     let source = prop_oneof![
         Just(0u8),
+        Just(OURS),
         proptest::sample::select(ESC_NODES.to_vec()),
         1u8..=127,
-    ]
-    .prop_filter(
-        "not our node ID (that is a conflict, not a rejection)",
-        |s| *s != OURS,
-    );
+    ];
     let data_type = prop_oneof![proptest::sample::select(DATA_TYPES.to_vec()), any::<u16>()];
     prop_oneof![
-        1 => (0u32..1 << 29).prop_filter("not from our node ID", |id| id & 0x7F != u32::from(OURS)),
+        1 => 0u32..1 << 29,
         3 => (0u32..32, data_type.clone(), source.clone())
             .prop_map(|(priority, dt, source)| priority << 24 | u32::from(dt) << 8 | u32::from(source)),
         1 => (0u32..32, any::<u8>(), any::<bool>(), 0u32..128, source)
@@ -308,13 +306,31 @@ fn crafted_frames_land_in_exactly_their_counter() {
         (1, 1),
         "{stats:?}"
     );
-    // A frame from our own node ID, however malformed, is another node on
-    // it: the bridge refuses to go on (the one rejected frame that does
-    // change its state).
+    // A malformed frame from our own node ID is only a rejected frame (1 in
+    // 128 random identifiers carries it); a NodeStatus from it is another
+    // node on our ID, and the bridge refuses to go on.
     let mut bridge = primed();
     let ours = CanFrame::new(1034 << 8 | u32::from(OURS), &[]).unwrap();
     bridge.accept(&Received::Frame(ours), TICK, 0);
     assert_eq!(bridge.stats().malformed_frames, 1);
+    assert!(bridge.bus_problem().is_ok(), "{:?}", bridge.bus_problem());
+    let mut impostor = Transmitter::new(NodeId::new(OURS).unwrap());
+    for frame in impostor
+        .broadcast(
+            &NodeStatus {
+                uptime_s: 5,
+                health: esc_bridge::dronecan::NodeHealth::Ok,
+                mode: esc_bridge::dronecan::NodeMode::Operational,
+                sub_mode: 0,
+                vendor_specific_status_code: 0,
+            },
+            Priority::LOW,
+        )
+        .unwrap()
+        .iter()
+    {
+        bridge.accept(&Received::Frame(*frame), TICK, 0);
+    }
     assert!(
         format!("{:?}", bridge.bus_problem()).contains("NodeIdConflict"),
         "{:?}",

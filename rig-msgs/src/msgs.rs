@@ -242,7 +242,7 @@ pub struct MotorCommand {
 /// bit-identical to the same run with the simulated bank.
 #[repr(C)]
 #[derive(Clone, Copy, Debug, Default, PartialEq, ZeroCopySend)]
-#[type_name("rig_msgs::EscFeedback.v5")]
+#[type_name("rig_msgs::EscFeedback.v6")]
 pub struct EscFeedback {
     /// Tick k, answering [`MotorCommand`] k.
     pub stamp: Stamp,
@@ -305,9 +305,24 @@ pub struct EscLinkStats {
     /// Frames the kernel dropped because the bridge's receive queue was
     /// full (SocketCAN `SO_RXQ_OVFL`): the bridge did not keep up.
     pub rx_overflow_frames: u32,
-    /// Well-formed frames nobody asked for: other data types, services,
-    /// standard or remote frames, error frames, Status for an unmapped ESC.
+    /// Well-formed DroneCAN frames nobody asked for: other data types,
+    /// services, Status for an unmapped ESC.
     pub unexpected_frames: u32,
+    /// Data frames with an 11-bit identifier (DroneCAN uses only 29-bit ones).
+    pub standard_frames: u32,
+    /// Remote-transmission requests, either identifier length.
+    pub remote_frames: u32,
+    /// Error frames from the controller (their conditions are logged).
+    pub error_frames: u32,
+    /// CAN FD frames (DroneCAN as the ESCs speak it is classic CAN).
+    pub fd_frames: u32,
+    /// `esc.Status` transfers of mapped ESCs that never arrived, from gaps in
+    /// each ESC's transfer IDs (mod 32: a run of 32 or more lost in a row is
+    /// seen as fewer).
+    pub status_missed: u32,
+    /// Allocation requests (nodes asking for a node ID). Fatal only while a
+    /// mapped ESC has not reported yet: that ESC is the one waiting.
+    pub allocation_requests: u32,
     /// Frames the bus refused to take (e.g. a full transmit queue).
     pub send_errors: u32,
     /// (ESC, tick) pairs at which an ESC's telemetry was older than the
@@ -382,8 +397,8 @@ const _: () = assert!(size_of::<PlantState>() == 24 + 16 + 152 * 2 + 32 + 16 + 9
 const _: () = assert!(size_of::<Disturbance>() == 24 + 16 + 72 + 96);
 const _: () = assert!(size_of::<ControllerDebug>() == 7 * 24 + 16 + 8);
 const _: () = assert!(size_of::<MotorCommand>() == 24 + 16 + 32 + 192);
-const _: () = assert!(size_of::<EscLinkStats>() == 3 * 8 + 8 * 4);
-const _: () = assert!(size_of::<EscFeedback>() == 24 + 16 + 32 + 8 + 9 * 16 + 56);
+const _: () = assert!(size_of::<EscLinkStats>() == 3 * 8 + 14 * 4);
+const _: () = assert!(size_of::<EscFeedback>() == 24 + 16 + 32 + 8 + 9 * 16 + 80);
 
 #[cfg(test)]
 mod tests {

@@ -36,6 +36,8 @@ fn serial() -> std::sync::MutexGuard<'static, ()> {
 
 #[path = "vcan/bench_tools.rs"]
 mod bench_tools;
+#[path = "vcan/flood.rs"]
+mod flood;
 #[path = "vcan/node_services.rs"]
 mod node_services;
 #[path = "vcan/prearm.rs"]
@@ -697,6 +699,19 @@ fn realtime_flies(name: &str) {
     assert!(
         out_of_sequence <= 2 * 4 + 2 * overflowed,
         "{out_of_sequence} frames out of sequence with {overflowed} lost to overflow: {link}"
+    );
+    // And a frame lost to overflow loses at most one esc.Status transfer, a
+    // frame esc-sim's queue refused at most one of each ESC's (it ends the
+    // tick's batch; see flood.rs).
+    let missed = link["status_missed"].as_u64().unwrap();
+    let refused = std::fs::read_to_string(out.join("logs/esc-sim.log"))
+        .unwrap()
+        .lines()
+        .filter(|line| line.starts_with("esc-sim: warning: frame dropped"))
+        .count() as u64;
+    assert!(
+        missed <= overflowed + 4 * refused,
+        "{missed} esc.Status missed with {overflowed} frames lost to overflow, {refused} refused to esc-sim: {link}"
     );
     // Paced on the slowed period: tick 5999 cannot be released before
     // 5999 periods after tick 0, and the emulated ESCs keep the same clock.

@@ -27,8 +27,8 @@
 use rig_msgs::{EscFeedback, EscLinkStats, MOTOR_COUNT, MotorCommand, Stamp};
 
 use crate::dronecan::{
-    Allocation, ArmingStatus, CanId, EscStatus, EscStatusExtended, Message, NodeHealth, NodeId,
-    NodeMode, NodeStatus, Priority, RawCommand, Receiver, RpmCommand, RxError, SafetyState,
+    Allocation, ArmingStatus, EscStatus, EscStatusExtended, Message, NodeHealth, NodeId, NodeMode,
+    NodeStatus, Priority, RawCommand, Receiver, RpmCommand, RxError, SafetyState, TransferId,
     Transmitter,
 };
 use crate::link::{ForeignFrame, Received};
@@ -117,6 +117,8 @@ struct EscTrack {
     received_tick: u64,
     /// A Status arrived since the last command was sent.
     fresh: bool,
+    /// The transfer ID of the latest Status: the next one should follow it.
+    status_transfer_id: Option<TransferId>,
 }
 
 /// The bridge core.
@@ -124,7 +126,7 @@ pub struct CanEscBridge {
     config: BridgeConfig,
     transmitter: Transmitter,
     receiver: Receiver,
-    /// A frame came from our node ID.
+    /// A NodeStatus came from our node ID.
     conflict: bool,
     bus_errors: bus_errors::BusErrors,
     /// Allocation requests seen, and the first one's unique-ID prefix.
@@ -390,19 +392,22 @@ impl CanEscBridge {
         let frame = match received {
             Received::Frame(frame) => frame,
             Received::Foreign(foreign) => {
-                // Error frames among them: the counters are the wire's.
-                self.stats.unexpected_frames = self.stats.unexpected_frames.saturating_add(1);
-                if let ForeignFrame::Error(error) = foreign {
-                    self.bus_errors.accept(error);
-                }
+                let counter = match foreign {
+                    ForeignFrame::StandardId(_) => &mut self.stats.standard_frames,
+                    ForeignFrame::Remote(_) => &mut self.stats.remote_frames,
+                    ForeignFrame::Fd(_) => &mut self.stats.fd_frames,
+                    ForeignFrame::Invalid(_) => &mut self.stats.malformed_frames,
+                    ForeignFrame::Error(error) => {
+                        // The conditions are the wire's: logged, and a
+                        // bus-off or missing acknowledgements end the run.
+                        self.bus_errors.accept(error);
+                        &mut self.stats.error_frames
+                    }
+                };
+                *counter = counter.saturating_add(1);
                 return;
             }
         };
-        if let Ok(can_id) = CanId::from_raw(frame.id())
-            && can_id.source() == Some(self.config.node_id)
-        {
-            self.conflict = true;
-        }
         let transfer = match self.receiver.accept(frame, now_us) {
             Ok(Some(transfer)) => transfer,
             Ok(None) => return,
@@ -430,6 +435,15 @@ impl CanEscBridge {
                     Some(motor) => {
                         self.stats.status_received += 1;
                         let esc = &mut self.escs[motor];
+                        let id = transfer.transfer_id();
+                        if let Some(last) = esc.status_transfer_id {
+                            // Transfer IDs count mod 32; the next follows.
+                            let missed =
+                                id.get().wrapping_sub(last.get()).wrapping_sub(1) & TransferId::MAX;
+                            self.stats.status_missed =
+                                self.stats.status_missed.saturating_add(u32::from(missed));
+                        }
+                        esc.status_transfer_id = Some(id);
                         esc.status = Some(status);
                         esc.received_tick = tick;
                         esc.fresh = true;
@@ -460,11 +474,19 @@ impl CanEscBridge {
             Some(NodeStatus::DATA_TYPE_ID) => {
                 if NodeStatus::decode(transfer.payload()).is_err() {
                     self.stats.malformed_frames = self.stats.malformed_frames.saturating_add(1);
+                } else if transfer.source() == Some(self.config.node_id) {
+                    // A node's heartbeat (every node sends one at least once
+                    // a second) with our ID: another node has it. A lone
+                    // frame with our ID as its source is not enough: on a
+                    // noisy bus 1 in 128 random 29-bit identifiers has it.
+                    self.conflict = true;
                 }
             }
             Some(Allocation::DATA_TYPE_ID) if transfer.source().is_none() => {
                 match Allocation::decode(transfer.payload()) {
                     Ok(request) => {
+                        self.stats.allocation_requests =
+                            self.stats.allocation_requests.saturating_add(1);
                         let mut prefix = [0u8; 6];
                         for (slot, byte) in prefix.iter_mut().zip(request.unique_id.as_slice()) {
                             *slot = *byte;
@@ -503,9 +525,11 @@ impl CanEscBridge {
         self.bus_errors.take_news()
     }
 
-    /// A bus-off or unacknowledged frames, a node seen on our ID, or nodes
-    /// asking for one: what the bus showed that ends a run whatever the
-    /// ESCs report.
+    /// A bus-off or unacknowledged frames, a node seen on our ID, or a node
+    /// asking for one while an ESC has not reported yet: what the bus showed
+    /// that ends a run whatever the ESCs report. Allocation requests once
+    /// every ESC has reported come from some other node (or are noise that
+    /// decodes as one): counted, not fatal.
     pub fn bus_problem(&self) -> Result<(), BridgeError> {
         if let Some(report) = self.bus_errors.fatal() {
             return Err(BridgeError::Bus {
@@ -518,10 +542,18 @@ impl CanEscBridge {
                 node_id: self.config.node_id,
             });
         }
-        if let Some((first, count)) = self.waiting {
-            return Err(BridgeError::WaitingForNodeId { first, count });
+        if self.escs.iter().any(|esc| esc.status.is_none()) {
+            self.waiting_for_node_id()?;
         }
         Ok(())
+    }
+
+    /// Nodes asked for a node ID.
+    fn waiting_for_node_id(&self) -> Result<(), BridgeError> {
+        match self.waiting {
+            Some((first, count)) => Err(BridgeError::WaitingForNodeId { first, count }),
+            None => Ok(()),
+        }
     }
 
     /// The feedback for tick `tick` from the latest telemetry of each ESC.
@@ -585,10 +617,14 @@ impl CanEscBridge {
         }
         feedback.link = self.stats;
         // What makes an ESC go silent is the better message: a node that
-        // shares our ID, or ESCs still waiting for one.
+        // shares our ID, or ESCs still waiting for one (an ESC that lost its
+        // ID mid-run asks for one).
         self.bus_problem()?;
         match offline {
-            Some(error) => Err(error),
+            Some(error) => {
+                self.waiting_for_node_id()?;
+                Err(error)
+            }
             None => Ok(feedback),
         }
     }

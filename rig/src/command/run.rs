@@ -156,7 +156,7 @@ fn run_rig(
     }
     if let Some(link) = &timing.esc_link {
         println!(
-            "CAN {}: {} frames sent, {} received, {} esc.Status; {} CRC errors, {} malformed, {} out of sequence, {} lost to receive-queue overflow, {} unexpected, {} send errors, {} stale ESC-ticks",
+            "CAN {}: {} frames sent, {} received, {} esc.Status; {} CRC errors, {} malformed, {} out of sequence, {} lost to receive-queue overflow, {} unexpected, {} standard-id, {} remote, {} error frames, {} CAN FD, {} allocation requests; {} esc.Status missed, {} send errors, {} stale ESC-ticks",
             link.interface,
             link.counters.frames_sent,
             link.counters.frames_received,
@@ -166,6 +166,12 @@ fn run_rig(
             link.counters.out_of_sequence_frames,
             link.counters.rx_overflow_frames,
             link.counters.unexpected_frames,
+            link.counters.standard_frames,
+            link.counters.remote_frames,
+            link.counters.error_frames,
+            link.counters.fd_frames,
+            link.counters.allocation_requests,
+            link.counters.status_missed,
             link.counters.send_errors,
             link.counters.stale_ticks
         );

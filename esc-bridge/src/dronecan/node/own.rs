@@ -1,12 +1,12 @@
 //! Our own node on the bus: its NodeStatus, its answer to GetNodeInfo, and
-//! the node-ID conflict check (a frame carrying our node ID as its source
-//! was sent by someone else: SocketCAN does not hand a socket its own
-//! frames).
+//! the node-ID conflict check (a NodeStatus carrying our node ID as its
+//! source was sent by someone else: SocketCAN does not hand a socket its
+//! own frames).
 
 use crate::dronecan::protocol::{
     BoundedBytes, GetNodeInfoResponse, HardwareVersion, SoftwareVersion, UniqueId,
 };
-use crate::dronecan::{CanId, NodeHealth, NodeId, NodeMode, NodeStatus};
+use crate::dronecan::{Message, NodeHealth, NodeId, NodeMode, NodeStatus, ReceivedTransfer};
 
 /// Who our node is.
 #[derive(Clone, Debug, PartialEq, Eq)]
@@ -58,9 +58,14 @@ impl OwnNode {
         }
     }
 
-    /// Refuses a frame whose source is our node ID.
-    pub fn check(&self, can_id: &CanId) -> Result<(), NodeIdConflict> {
-        if can_id.source() == Some(self.node_id) {
+    /// Refuses a NodeStatus whose source is our node ID: every node sends
+    /// one at least once a second, so a node on our ID is seen within a
+    /// second, while a lone frame with our ID as its source (1 in 128 random
+    /// 29-bit identifiers on a noisy bus) is not taken for a node.
+    pub fn check(&self, transfer: &ReceivedTransfer) -> Result<(), NodeIdConflict> {
+        if transfer.source() == Some(self.node_id)
+            && transfer.data_type_id() == Some(NodeStatus::DATA_TYPE_ID)
+        {
             Err(NodeIdConflict {
                 node_id: self.node_id,
             })
