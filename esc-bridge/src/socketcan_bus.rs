@@ -4,9 +4,10 @@
 //! in tests). Error frames are enabled so bus errors reach the bridge's
 //! counters, and CAN FD frames so that a mixed bus's FD traffic is counted
 //! as such instead of being dropped by the kernel unseen; the socket does
-//! not receive its own frames (a node on a real bus does not either). Frames are read with `recvmsg` so the kernel's
-//! receive-queue drop counter (`SO_RXQ_OVFL`) comes with them: a bridge
-//! that falls behind the bus is counted, not mistaken for a bad sender.
+//! not receive its own frames (a node on a real bus does not either).
+//! Frames are read with `recvmsg` so the kernel's receive-queue drop
+//! counter (`SO_RXQ_OVFL`) comes with them: a bridge that falls behind the
+//! bus is counted, not mistaken for a bad sender.
 
 use std::io::ErrorKind;
 use std::time::{Duration, Instant};

@@ -99,6 +99,15 @@ fn status_fields(bridge: &mut CanEscBridge) -> String {
     }
 }
 
+/// A node's heartbeat: healthy and operational.
+const HEALTHY: NodeStatus = NodeStatus {
+    uptime_s: 5,
+    health: esc_bridge::dronecan::NodeHealth::Ok,
+    mode: esc_bridge::dronecan::NodeMode::Operational,
+    sub_mode: 0,
+    vendor_specific_status_code: 0,
+};
+
 /// The counters a rejected frame lands in.
 fn rejections(stats: &EscLinkStats) -> u64 {
     u64::from(stats.crc_errors)
@@ -285,18 +294,7 @@ fn crafted_frames_land_in_exactly_their_counter() {
     );
     // A NodeStatus too short for its fields: malformed.
     let mut node = Transmitter::new(NodeId::new(41).unwrap());
-    let node_status = node
-        .broadcast(
-            &NodeStatus {
-                uptime_s: 5,
-                health: esc_bridge::dronecan::NodeHealth::Ok,
-                mode: esc_bridge::dronecan::NodeMode::Operational,
-                sub_mode: 0,
-                vendor_specific_status_code: 0,
-            },
-            Priority::LOW,
-        )
-        .unwrap();
+    let node_status = node.broadcast(&HEALTHY, Priority::LOW).unwrap();
     let whole = node_status.iter().next().copied().unwrap();
     let tail = *whole.data().last().unwrap();
     let short = CanFrame::new(whole.id(), &[whole.data()[0], tail]).unwrap();
@@ -315,20 +313,7 @@ fn crafted_frames_land_in_exactly_their_counter() {
     assert_eq!(bridge.stats().malformed_frames, 1);
     assert!(bridge.bus_problem().is_ok(), "{:?}", bridge.bus_problem());
     let mut impostor = Transmitter::new(NodeId::new(OURS).unwrap());
-    for frame in impostor
-        .broadcast(
-            &NodeStatus {
-                uptime_s: 5,
-                health: esc_bridge::dronecan::NodeHealth::Ok,
-                mode: esc_bridge::dronecan::NodeMode::Operational,
-                sub_mode: 0,
-                vendor_specific_status_code: 0,
-            },
-            Priority::LOW,
-        )
-        .unwrap()
-        .iter()
-    {
+    for frame in impostor.broadcast(&HEALTHY, Priority::LOW).unwrap().iter() {
         bridge.accept(&Received::Frame(*frame), TICK, 0);
     }
     assert!(

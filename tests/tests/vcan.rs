@@ -38,6 +38,8 @@ fn serial() -> std::sync::MutexGuard<'static, ()> {
 mod bench_tools;
 #[path = "vcan/flood.rs"]
 mod flood;
+#[path = "vcan/lockstep_faults.rs"]
+mod lockstep_faults;
 #[path = "vcan/node_services.rs"]
 mod node_services;
 #[path = "vcan/prearm.rs"]

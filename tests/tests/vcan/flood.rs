@@ -1,6 +1,7 @@
 //! A hostile bus in realtime: while the rig flies through CAN, cangen and
-//! cansend flood vcan with random data frames across every identifier
-//! (11- and 29-bit), remote frames, CAN FD frames (with and without bit-rate
+//! cansend flood vcan with data frames on every 11-bit identifier and on
+//! random 29-bit ones (every source node, the ESCs' and the bridge's among
+//! them, and every data type), remote frames, CAN FD frames (with and without bit-rate
 //! switch and error-state flags) and controller error frames. The run must
 //! complete, the bridge must count every kind of frame it was sent, and no
 //! ESC telemetry may be lost beyond what the kernel reports dropping.
@@ -13,9 +14,10 @@
 use std::process::{Child, Command, Stdio};
 use std::time::{Duration, Instant};
 
-use rig_tests::{remove_rig_files, rig_binary, scenario_path, scratch_dir, unique_rig_id};
+use rig_tests::{remove_rig_files, scratch_dir, unique_rig_id};
 
-use crate::node_services::{Reaped, wait_for_line};
+use crate::node_services::Reaped;
+use crate::stop::spooled_up_run;
 use crate::{VM_PERIOD_US, interface, require_bus, serial, timing};
 
 /// Simulated seconds of flight: 50 s of wall time at [`VM_PERIOD_US`],
@@ -35,14 +37,14 @@ struct Generator {
 
 const GENERATORS: [Generator; 6] = [
     Generator {
-        what: "11-bit data frames, every identifier",
+        what: "11-bit data frames, each identifier once (0x000..=0x7FF)",
         counter: "standard_frames",
-        args: &["-I", "r", "-L", "r", "-D", "r"],
-        frames: 2000,
+        args: &["-I", "i", "-L", "r", "-D", "r"],
+        frames: 2048,
         gap_ms: 4,
     },
     Generator {
-        what: "29-bit data frames, every identifier",
+        what: "29-bit data frames, random identifiers",
         counter: "",
         args: &["-e", "-I", "r", "-L", "r", "-D", "r"],
         frames: 2000,
@@ -115,44 +117,26 @@ fn issue_16_vcan_a_realtime_flight_through_a_flood_counts_every_kind_and_loses_n
     require_bus();
     let rig_id = unique_rig_id("vcan_flood");
     let dir = scratch_dir("vcan-flood");
-    let out = dir.join("run");
     let iface = interface();
-    let scenario = scenario_path("hover-pulse");
-    let mut launcher = Reaped::new(
-        Command::new(rig_binary())
-            .args(["run", scenario.to_str().unwrap()])
-            .args(["--out", out.to_str().unwrap(), "--rig-id", &rig_id])
-            .args(["--can", &iface, "--ready-timeout-s", "25"])
-            .args([
-                "--mode",
-                "realtime",
-                "--period-us",
-                &VM_PERIOD_US.to_string(),
-            ])
-            .args(["--duration-s", &FLIGHT_S.to_string()])
-            // The emulated VM stalls for tens of ms at a time, more with the
-            // flood's processes on its two cores (as in the other flights).
-            .args(["--peer-timeout-ms", "5000", "--esc-offline-ms", "5000"])
-            .args(["--spin-us", "0"])
-            .stdout(Stdio::from(
-                std::fs::File::create(dir.join("rig.stdout")).unwrap(),
-            ))
-            .stderr(Stdio::from(
-                std::fs::File::create(dir.join("rig.stderr")).unwrap(),
-            ))
-            .spawn()
-            .unwrap(),
-    );
-    // After the bring-up, whose census would take random sources for
-    // nodes: from the spool-up on, the bridge counts every frame.
-    wait_for_line(
-        &out.join("logs/esc-bridge.log"),
-        "esc-bridge: spooled up",
-        launcher.child(),
-        Duration::from_secs(60),
+    // From the spool-up on (after the bring-up, whose census would take
+    // random sources for nodes) the bridge counts every frame. The emulated
+    // VM stalls for tens of ms at a time, more with the flood's processes on
+    // its two cores: the timeouts are the other flights'.
+    let (mut launcher, out) = spooled_up_run(
+        &dir,
+        &rig_id,
+        &[
+            "--duration-s",
+            &FLIGHT_S.to_string(),
+            "--peer-timeout-ms",
+            "5000",
+            "--esc-offline-ms",
+            "5000",
+        ],
     );
     let started = Instant::now();
-    let mut generators: Vec<(&Generator, Child)> = GENERATORS
+    // Reaped: a failing test leaves no generator flooding the next one's bus.
+    let mut generators: Vec<(&Generator, Reaped)> = GENERATORS
         .iter()
         .map(|generator| {
             let child = Command::new("cangen")
@@ -166,7 +150,7 @@ fn issue_16_vcan_a_realtime_flight_through_a_flood_counts_every_kind_and_loses_n
                 .stdout(Stdio::null())
                 .spawn()
                 .expect("start cangen");
-            (generator, child)
+            (generator, Reaped::new(child))
         })
         .collect();
     let mut error_frames = 0u64;
@@ -182,7 +166,7 @@ fn issue_16_vcan_a_realtime_flight_through_a_flood_counts_every_kind_and_loses_n
         std::thread::sleep(Duration::from_millis(200));
     }
     for (generator, child) in &mut generators {
-        wait_bounded(child, generator.what, Duration::from_secs(120));
+        wait_bounded(child.child(), generator.what, Duration::from_secs(120));
     }
     let flood_s = started.elapsed().as_secs_f64();
     // The bridge reads its socket every tick; give a VM stall time to pass
@@ -236,11 +220,12 @@ fn issue_16_vcan_a_realtime_flight_through_a_flood_counts_every_kind_and_loses_n
         );
     }
     // Random 29-bit frames are DroneCAN frames to the bridge: each is
-    // rejected into one counter, unless it happens to open a transfer of a
-    // type the bridge listens for (4 of 65 536 data types; none expected in
-    // 2000 frames, one allowed). The ESCs' own frames add at most 2
-    // continuation frames per ESC at the bridge's start and 2 per frame
-    // lost to overflow.
+    // rejected into one counter, or taken for an allocation request (an
+    // anonymous single frame of data type 1 decodes as one: 2 of 2000 in one
+    // run), unless it happens to be a transfer of another type the bridge
+    // listens for (3 of 65 536 data types; none expected in 2000 frames, one
+    // allowed). The ESCs' own frames add at most 2 continuation frames per
+    // ESC at the bridge's start and 2 per frame lost to overflow.
     let extended = GENERATORS[1].frames;
     let rejected = [
         "crc_errors",
@@ -250,10 +235,11 @@ fn issue_16_vcan_a_realtime_flight_through_a_flood_counts_every_kind_and_loses_n
     ]
     .iter()
     .map(|counter| count(counter))
-    .sum::<u64>();
+    .sum::<u64>()
+        + count("allocation_requests");
     assert!(
         rejected + overflowed + 1 >= extended && rejected <= extended + 2 * 4 + 2 * overflowed,
-        "{rejected} rejected of {extended} random 29-bit frames: {link}"
+        "{rejected} rejected or taken for allocation requests of {extended} random 29-bit frames: {link}"
     );
     // No ESC telemetry lost beyond the frames the kernel dropped on either
     // side: a frame lost to the bridge's overflow loses at most one

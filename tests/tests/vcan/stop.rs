@@ -199,8 +199,27 @@ impl WayOut {
     }
 }
 
+/// The launcher's diagnosis in `out/failure.json` came after the signal
+/// sent at `signalled_ns` (CLOCK_MONOTONIC) and within `timeout` (zero for
+/// a death, which the launcher sees at once) + [`VM_DETECTION_SLACK`].
+pub(crate) fn assert_detected_within(out: &Path, signalled_ns: u64, timeout: Duration, what: &str) {
+    let failure: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(out.join("failure.json")).unwrap()).unwrap();
+    let detected_ns = failure["detected_monotonic_ns"].as_u64().unwrap();
+    let detection = Duration::from_nanos(detected_ns.saturating_sub(signalled_ns));
+    let bound = timeout + VM_DETECTION_SLACK;
+    assert!(
+        detected_ns >= signalled_ns && detection <= bound,
+        "{what}: detected {detection:?} after the signal, bound {bound:?}"
+    );
+    eprintln!(
+        "{what}: detected {:.0} ms after the signal",
+        detection.as_secs_f64() * 1e3
+    );
+}
+
 /// The pid of `launcher`'s child running `name`.
-fn child_pid(launcher: u32, name: &str) -> i32 {
+pub(crate) fn child_pid(launcher: u32, name: &str) -> i32 {
     for entry in std::fs::read_dir("/proc").unwrap().flatten() {
         let Ok(pid) = entry.file_name().to_string_lossy().parse::<i32>() else {
             continue;
@@ -226,13 +245,13 @@ fn child_pid(launcher: u32, name: &str) -> i32 {
     panic!("no {name} under launcher {launcher}");
 }
 
-fn signal(pid: i32, signal: i32) {
+pub(crate) fn signal(pid: i32, signal: i32) {
     // SAFETY: signalling a process of this test.
     assert_eq!(unsafe { libc::kill(pid, signal) }, 0, "kill {pid} {signal}");
 }
 
 /// Waits for `child` to exit, at most `limit`.
-fn wait_exit(child: &mut Child, limit: Duration) -> std::process::ExitStatus {
+pub(crate) fn wait_exit(child: &mut Child, limit: Duration) -> std::process::ExitStatus {
     let deadline = Instant::now() + limit;
     loop {
         if let Some(status) = child.try_wait().unwrap() {
@@ -379,23 +398,11 @@ fn way_out(way: WayOut) {
         );
         // Found at once when it died, within the peer timeout when it
         // stalled.
-        let failure: serde_json::Value =
-            serde_json::from_str(&std::fs::read_to_string(out.join("failure.json")).unwrap())
-                .unwrap();
-        let detected_ns = failure["detected_monotonic_ns"].as_u64().unwrap();
-        let detection = Duration::from_nanos(detected_ns.saturating_sub(signalled_ns));
-        let bound = match way {
+        let timeout = match way {
             WayOut::ControllerStalled => Duration::from_millis(PEER_TIMEOUT_MS),
             _ => Duration::ZERO,
-        } + VM_DETECTION_SLACK;
-        assert!(
-            detected_ns >= signalled_ns && detection <= bound,
-            "{way:?}: detected {detection:?} after the signal, bound {bound:?}"
-        );
-        eprintln!(
-            "{way:?}: detected {:.0} ms after the signal",
-            detection.as_secs_f64() * 1e3
-        );
+        };
+        assert_detected_within(&out, signalled_ns, timeout, &format!("{way:?}"));
     }
     if matches!(way, WayOut::EscOffline) {
         assert!(stderr.contains("offline"), "{stderr}");
@@ -533,22 +540,46 @@ impl Drop for LinkBackUp {
 /// A realtime run of hover-pulse on the emulator, 60 s long, waited for
 /// until a second after the spool-up: the launcher, and the run's folder.
 fn flying_run(dir: &Path, rig_id: &str) -> (Reaped, std::path::PathBuf) {
+    let flight = spooled_up_run(
+        dir,
+        rig_id,
+        &[
+            "--duration-s",
+            "60",
+            "--peer-timeout-ms",
+            "2000",
+            "--esc-offline-ms",
+            "1000",
+        ],
+    );
+    std::thread::sleep(Duration::from_secs(1));
+    flight
+}
+
+/// A realtime run of hover-pulse on the emulator at [`VM_PERIOD_US`] with
+/// `options` (its duration and timeouts), waited for until the bridge
+/// spooled up: the launcher, and the run's folder. Its stdout and stderr go
+/// to `dir/rig.stdout` and `dir/rig.stderr`.
+pub(crate) fn spooled_up_run(
+    dir: &Path,
+    rig_id: &str,
+    options: &[&str],
+) -> (Reaped, std::path::PathBuf) {
     let out = dir.join("run");
     let period_us = VM_PERIOD_US.to_string();
     let scenario = scenario_path("hover-pulse");
     let iface = interface();
+    let log = |name: &str| Stdio::from(std::fs::File::create(dir.join(name)).unwrap());
     let mut launcher = Reaped::new(
         Command::new(rig_binary())
             .args(["run", scenario.to_str().unwrap()])
             .args(["--out", out.to_str().unwrap(), "--rig-id", rig_id])
             .args(["--can", &iface, "--ready-timeout-s", "25"])
             .args(["--mode", "realtime", "--period-us", &period_us])
-            .args(["--duration-s", "60", "--peer-timeout-ms", "2000"])
-            .args(["--esc-offline-ms", "1000", "--spin-us", "0"])
-            .stdout(Stdio::null())
-            .stderr(Stdio::from(
-                std::fs::File::create(dir.join("rig.stderr")).unwrap(),
-            ))
+            .args(options)
+            .args(["--spin-us", "0"])
+            .stdout(log("rig.stdout"))
+            .stderr(log("rig.stderr"))
             .spawn()
             .unwrap(),
     );
@@ -558,7 +589,6 @@ fn flying_run(dir: &Path, rig_id: &str) -> (Reaped, std::path::PathBuf) {
         launcher.child(),
         Duration::from_secs(60),
     );
-    std::thread::sleep(Duration::from_secs(1));
     (launcher, out)
 }
 
