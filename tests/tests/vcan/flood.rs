@@ -1,8 +1,9 @@
 //! A hostile bus in realtime: while the rig flies through CAN, cangen and
 //! cansend flood vcan with data frames on every 11-bit identifier and on
-//! random 29-bit ones (every source node, the ESCs' and the bridge's among
-//! them, and every data type), remote frames, CAN FD frames (with and without bit-rate
-//! switch and error-state flags) and controller error frames. The run must
+//! random 29-bit ones (random source nodes and data types: 1 in 128 carries
+//! an ESC's node ID, 1 in 128 the bridge's), remote frames, CAN FD frames
+//! (with and without bit-rate switch and error-state flags) and controller
+//! error frames. The run must
 //! complete, the bridge must count every kind of frame it was sent, and no
 //! ESC telemetry may be lost beyond what the kernel reports dropping.
 //!
