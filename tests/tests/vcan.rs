@@ -616,6 +616,25 @@ pub(crate) fn assert_flies_as_in_process(out: &Path, sim: &Path, what: &str, tol
     }
 }
 
+/// No ESC telemetry of the run in `out` (its `esc_link` counters `link`)
+/// was lost beyond the frames the kernel dropped on either side: a frame
+/// lost to the bridge's receive-queue overflow loses at most one esc.Status
+/// transfer; a frame esc-sim's transmit queue refused ends that tick's
+/// batch, at most one transfer of each of the 4 ESCs.
+pub(crate) fn assert_no_status_lost_beyond_drops(out: &Path, link: &serde_json::Value) {
+    let missed = link["status_missed"].as_u64().unwrap();
+    let overflowed = link["rx_overflow_frames"].as_u64().unwrap();
+    let refused = std::fs::read_to_string(out.join("logs/esc-sim.log"))
+        .unwrap()
+        .lines()
+        .filter(|line| line.starts_with("esc-sim: warning: frame dropped"))
+        .count() as u64;
+    assert!(
+        missed <= overflowed + 4 * refused,
+        "{missed} esc.Status missed with {overflowed} frames lost to overflow, {refused} refused to esc-sim: {link}"
+    );
+}
+
 /// A realtime flight's options on the VM: its slowed clock (`period_us`,
 /// [`FLIGHT_PERIOD_US`] unless ESCs already run on another), 6 s of flight.
 /// The emulated VM stalls for tens of ms at a time, so the detection limits
@@ -702,19 +721,7 @@ fn realtime_flies(name: &str) {
         out_of_sequence <= 2 * 4 + 2 * overflowed,
         "{out_of_sequence} frames out of sequence with {overflowed} lost to overflow: {link}"
     );
-    // And a frame lost to overflow loses at most one esc.Status transfer, a
-    // frame esc-sim's queue refused at most one of each ESC's (it ends the
-    // tick's batch; see flood.rs).
-    let missed = link["status_missed"].as_u64().unwrap();
-    let refused = std::fs::read_to_string(out.join("logs/esc-sim.log"))
-        .unwrap()
-        .lines()
-        .filter(|line| line.starts_with("esc-sim: warning: frame dropped"))
-        .count() as u64;
-    assert!(
-        missed <= overflowed + 4 * refused,
-        "{missed} esc.Status missed with {overflowed} frames lost to overflow, {refused} refused to esc-sim: {link}"
-    );
+    assert_no_status_lost_beyond_drops(&out, link);
     // Paced on the slowed period: tick 5999 cannot be released before
     // 5999 periods after tick 0, and the emulated ESCs keep the same clock.
     assert_eq!(

@@ -18,8 +18,10 @@ use std::time::{Duration, Instant};
 use rig_tests::{remove_rig_files, scratch_dir, unique_rig_id};
 
 use crate::node_services::Reaped;
-use crate::stop::spooled_up_run;
-use crate::{VM_PERIOD_US, interface, require_bus, serial, timing};
+use crate::stop::{spooled_up_run, wait_exit};
+use crate::{
+    VM_PERIOD_US, assert_no_status_lost_beyond_drops, interface, require_bus, serial, timing,
+};
 
 /// Simulated seconds of flight: 50 s of wall time at [`VM_PERIOD_US`],
 /// about twice what the flood takes in the VM.
@@ -96,20 +98,11 @@ const ERROR_FRAMES: [&str; 4] = [
 ];
 const ERROR_ROUNDS: u64 = 15;
 
-fn wait_bounded(child: &mut Child, what: &str, limit: Duration) {
-    let deadline = Instant::now() + limit;
-    loop {
-        if let Some(status) = child.try_wait().unwrap() {
-            assert!(status.success(), "{what}: {status}");
-            return;
-        }
-        if Instant::now() > deadline {
-            let _ = child.kill();
-            let _ = child.wait();
-            panic!("{what} still running after {limit:?}");
-        }
-        std::thread::sleep(Duration::from_millis(20));
-    }
+/// `child` exits successfully within `limit` (the caller's [`Reaped`]
+/// kills it otherwise).
+fn assert_exits_ok(child: &mut Child, what: &str, limit: Duration) {
+    let status = wait_exit(child, limit);
+    assert!(status.success(), "{what}: {status}");
 }
 
 #[test]
@@ -167,7 +160,7 @@ fn issue_16_vcan_a_realtime_flight_through_a_flood_counts_every_kind_and_loses_n
         std::thread::sleep(Duration::from_millis(200));
     }
     for (generator, child) in &mut generators {
-        wait_bounded(child.child(), generator.what, Duration::from_secs(120));
+        assert_exits_ok(child.child(), generator.what, Duration::from_secs(120));
     }
     let flood_s = started.elapsed().as_secs_f64();
     // The bridge reads its socket every tick; give a VM stall time to pass
@@ -178,7 +171,7 @@ fn issue_16_vcan_a_realtime_flight_through_a_flood_counts_every_kind_and_loses_n
         "the flight ended before the flood had ({flood_s:.1} s of flood): the counts cannot be compared"
     );
     let deadline = Duration::from_secs(FLIGHT_S * VM_PERIOD_US / 1000 + 120);
-    wait_bounded(
+    assert_exits_ok(
         launcher.child(),
         "rig run --can through the flood",
         deadline,
@@ -242,20 +235,8 @@ fn issue_16_vcan_a_realtime_flight_through_a_flood_counts_every_kind_and_loses_n
         rejected + overflowed + 1 >= extended && rejected <= extended + 2 * 4 + 2 * overflowed,
         "{rejected} rejected or taken for allocation requests of {extended} random 29-bit frames: {link}"
     );
-    // No ESC telemetry lost beyond the frames the kernel dropped on either
-    // side: a frame lost to the bridge's overflow loses at most one
-    // esc.Status transfer; a frame esc-sim's queue refused ends that tick's
-    // batch, at most one transfer of each of the 4 ESCs.
-    let esc_sim = std::fs::read_to_string(out.join("logs/esc-sim.log")).unwrap();
-    let refused = esc_sim
-        .lines()
-        .filter(|line| line.starts_with("esc-sim: warning: frame dropped"))
-        .count() as u64;
-    let missed = count("status_missed");
-    assert!(
-        missed <= overflowed + 4 * refused,
-        "{missed} esc.Status missed, {overflowed} frames lost to overflow, {refused} refused to esc-sim: {link}"
-    );
+    // No ESC telemetry lost beyond the frames the kernel dropped.
+    assert_no_status_lost_beyond_drops(&out, link);
     // And the ESCs kept reporting: 50 Hz from each over the flight.
     let status = count("status_received");
     assert!(
